@@ -1,0 +1,206 @@
+"""The compiled core: configuration + heuristic -> kernel parameters -> runs -> per-run tallies.
+
+``run_batch`` is the one entry the rest of the package uses. A run's outcome is a pure function
+of (configuration, heuristic, seed, run index): batches, thread counts and order do not matter.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from emoswarm.config import Config, ConfigError
+from emoswarm.engine import kernel
+from emoswarm.engine.kernel import BEHAVIOURS, Params, State
+from emoswarm.heuristics import Heuristic
+
+__all__ = ["BEHAVIOURS", "BatchResult", "Params", "Record", "State", "make_params", "run_batch"]
+
+# Patches are placed by rejection; refuse layouts denser than this share of the field, where
+# rejection sampling becomes slow or impossible (random close packing of discs is ~0.55).
+MAX_PATCH_COVER = 0.35
+
+
+def make_params(config: Config, heuristic: Heuristic) -> Params:
+    """The kernel's view of a configuration and a heuristic."""
+    check_fits(config)
+    content = np.concatenate(
+        [np.full(g.count, float(g.content)) for g in config.prey.patches]
+    ).astype(np.float64)
+    pts = np.asarray(config.release.points, dtype=np.float64).reshape(-1, 2)
+    return Params(
+        steps=int(config.steps),
+        robots=int(config.robots.count),
+        field_size=float(config.field.size),
+        step_length=float(config.robots.step_length),
+        capacity=float(config.robots.capacity),
+        graze_rate=float(config.robots.graze_rate),
+        release_x=np.ascontiguousarray(pts[:, 0]),
+        release_y=np.ascontiguousarray(pts[:, 1]),
+        scatter=float(config.release.scatter),
+        patch_content=content,
+        patch_radius=float(config.prey.radius),
+        patch_overlap=bool(config.prey.overlap),
+        patch_inside=bool(config.prey.inside),
+        invite_range=float(config.invite.range),
+        commit=config.directed.signal_lost == "commit",
+        exhausted_search=config.graze.on_exhausted == "search",
+        share_random=config.graze.share == "random",
+        hunger_initial=float(config.hunger.initial),
+        hunger_up=float(config.hunger.step_up),
+        hunger_down=float(config.hunger.step_down),
+        loneliness_initial=float(config.loneliness.initial),
+        loneliness_up=float(config.loneliness.step_up),
+        loneliness_down=float(config.loneliness.step_down),
+        company_radius=float(config.loneliness.company_radius),
+        company_count=int(config.loneliness.company_count),
+        hunger_threshold=float(heuristic.hunger_threshold),
+        loneliness_threshold=float(heuristic.loneliness_threshold),
+        boundary_high=heuristic.boundary == "high",
+        invite_mask=int(heuristic.mask),
+    )
+
+
+def check_fits(config: Config) -> None:
+    """Refuse prey layouts that rejection sampling cannot place without overlap."""
+    if config.prey.overlap:
+        return
+    side = config.field.size - (2 * config.prey.radius if config.prey.inside else 0.0)
+    cover = config.patch_count * np.pi * config.prey.radius**2 / max(side, 1e-12) ** 2
+    if cover > MAX_PATCH_COVER:
+        raise ConfigError(
+            f"key 'prey.patches' = {config.patch_count} patches of radius {config.prey.radius}"
+            f" cover {cover:.0%} of the field: at most {MAX_PATCH_COVER:.0%} can be placed "
+            "without overlap (fewer or smaller patches, a larger field.size, or prey.overlap = true)"
+        )
+
+
+@dataclass(frozen=True)
+class Record:
+    """The full trajectory of one run: index 0 is the state at release, t the state after step t.
+
+    Arrays: ``x``, ``y``, ``hunger``, ``loneliness``, ``load`` float64[steps+1, robots];
+    ``behaviour`` int8[steps+1, robots] (0 random search, 1 directed search, 2 grazing,
+    3 shut down); ``inviting`` bool[steps+1, robots]; ``prey_left`` float64[steps+1, patches];
+    ``prey_x``, ``prey_y`` float64[patches]; ``prey_radius``.
+    """
+
+    run: int
+    x: np.ndarray
+    y: np.ndarray
+    behaviour: np.ndarray
+    inviting: np.ndarray
+    hunger: np.ndarray
+    loneliness: np.ndarray
+    load: np.ndarray
+    prey_left: np.ndarray
+    prey_x: np.ndarray
+    prey_y: np.ndarray
+    prey_radius: float
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {
+            k: np.asarray(getattr(self, k))
+            for k in (
+                "x",
+                "y",
+                "behaviour",
+                "inviting",
+                "hunger",
+                "loneliness",
+                "load",
+                "prey_left",
+                "prey_x",
+                "prey_y",
+            )
+        }
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """Tallies of a batch of runs, row q for run ``runs[q]``."""
+
+    runs: np.ndarray  # int64[R]
+    prey_total: float
+    prey_removed: np.ndarray  # float64[R]
+    invite_steps: np.ndarray  # float64[R], robot-steps of inviting
+    graze_steps: np.ndarray  # float64[R], robot-steps in which prey was removed
+    robots_full: np.ndarray  # float64[R]
+    steps_to_half: np.ndarray  # float64[R], NaN if half the prey was never removed
+    curves: np.ndarray  # float32[R, steps], prey removed after each step
+    records: tuple[Record, ...]
+
+
+def _as_runs(runs: int | Iterable[int]) -> np.ndarray:
+    if isinstance(runs, int | np.integer):
+        if runs < 0:
+            raise ConfigError(f"runs = {runs}: must be a count >= 0 or a range of run indices")
+        return np.arange(int(runs), dtype=np.int64)
+    arr = np.asarray(list(runs), dtype=np.int64)
+    if arr.size and arr.min() < 0:
+        raise ConfigError(f"runs: run indices must be >= 0, got {int(arr.min())}")
+    return arr
+
+
+def run_batch(
+    config: Config,
+    heuristic: Heuristic,
+    runs: int | Iterable[int],
+    seed: int = 0,
+    record: int = 0,
+    threads: int | None = None,
+) -> BatchResult:
+    """Compute runs (a count, or the run indices) of one configuration and heuristic.
+
+    ``record = K`` also returns the full trajectory of the first K runs of the batch; a recorded
+    run's tallies are those of the same run unrecorded. ``threads`` caps Numba's threads.
+    """
+    if not 0 <= seed < 2**63:
+        raise ConfigError(f"seed = {seed}: must be an integer in [0, 2**63)")
+    idx = _as_runs(runs)
+    p = make_params(config, heuristic)
+    curves = np.zeros((idx.size, p.steps))
+    previous = numba.get_num_threads()
+    if threads is not None:
+        numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
+    try:
+        tallies = kernel.simulate_runs(p, int(seed), idx, curves)
+    finally:
+        numba.set_num_threads(previous)
+    records = tuple(_record(p, int(seed), int(r)) for r in idx[: max(0, record)])
+    sth = tallies[:, 4].copy()
+    sth[sth < 0] = np.nan
+    return BatchResult(
+        runs=idx,
+        prey_total=float(p.patch_content.sum()),
+        prey_removed=tallies[:, 0].copy(),
+        invite_steps=tallies[:, 1].copy(),
+        graze_steps=tallies[:, 2].copy(),
+        robots_full=tallies[:, 3].copy(),
+        steps_to_half=sth,
+        curves=curves.astype(np.float32),
+        records=records,
+    )
+
+
+def _record(p: Params, seed: int, run: int) -> Record:
+    t1, n, k = p.steps + 1, p.robots, p.patch_content.shape[0]
+    rec = (
+        np.zeros((t1, n)),
+        np.zeros((t1, n)),
+        np.zeros((t1, n), np.int8),
+        np.zeros((t1, n), np.bool_),
+        np.zeros((t1, n)),
+        np.zeros((t1, n)),
+        np.zeros((t1, n)),
+        np.zeros((t1, k)),
+        np.zeros((1, k)),
+        np.zeros((1, k)),
+    )
+    curve = np.zeros(p.steps)
+    kernel.simulate_run(p, seed, run, curve, True, rec)
+    x, y, b, inv, h, lo, load, prey, px, py = rec
+    return Record(run, x, y, b, inv, h, lo, load, prey, px[0], py[0], p.patch_radius)
