@@ -17,7 +17,16 @@ from emoswarm.engine import kernel
 from emoswarm.engine.kernel import BEHAVIOURS, Params, State
 from emoswarm.heuristics import Heuristic
 
-__all__ = ["BEHAVIOURS", "BatchResult", "Params", "Record", "State", "make_params", "run_batch"]
+__all__ = [
+    "BEHAVIOURS",
+    "BatchResult",
+    "Params",
+    "Record",
+    "State",
+    "as_runs",
+    "make_params",
+    "run_batch",
+]
 
 # Patches are placed by rejection; refuse layouts denser than this share of the field, where
 # rejection sampling becomes slow or impossible (random close packing of discs is ~0.55).
@@ -134,7 +143,8 @@ class BatchResult:
     records: tuple[Record, ...]
 
 
-def _as_runs(runs: int | Iterable[int]) -> np.ndarray:
+def as_runs(runs: int | Iterable[int]) -> np.ndarray:
+    """Run indices from a count (0..runs-1) or an iterable of indices."""
     if isinstance(runs, int | np.integer):
         if runs < 0:
             raise ConfigError(f"runs = {runs}: must be a count >= 0 or a range of run indices")
@@ -160,7 +170,7 @@ def run_batch(
     """
     if not 0 <= seed < 2**63:
         raise ConfigError(f"seed = {seed}: must be an integer in [0, 2**63)")
-    idx = _as_runs(runs)
+    idx = as_runs(runs)
     p = make_params(config, heuristic)
     curves = np.zeros((idx.size, p.steps))
     previous = numba.get_num_threads()

@@ -1,0 +1,176 @@
+"""The public entry: scenario + heuristic + runs -> one table row per run.
+
+>>> import emoswarm
+>>> table = emoswarm.simulate("paper-a", heuristic="hl", runs=20, seed=1)
+>>> list(table.columns)[:4]
+['scenario', 'heuristic', 'seed', 'run']
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from emoswarm.config import Config, load_scenario
+from emoswarm.engine import BatchResult, Record, as_runs, run_batch
+from emoswarm.heuristics import Heuristic, resolve_heuristic
+
+__all__ = ["COLUMNS", "SimulationResult", "resolve", "simulate", "simulate_result"]
+
+#: The columns of a run table, in order.
+COLUMNS = (
+    "scenario",
+    "heuristic",
+    "seed",
+    "run",
+    "prey_total",
+    "prey_removed",
+    "removed_pct",
+    "invite_steps",
+    "graze_steps",
+    "nu",
+    "robots_full",
+    "steps_to_half",
+)
+
+# Runs per kernel call when a progress bar is shown; results do not depend on it.
+PROGRESS_CHUNK = 64
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """A run table with what it came from, the per-step removal curves and any records."""
+
+    table: pd.DataFrame
+    curves: np.ndarray  # float32[runs, steps]: prey removed after each step
+    records: tuple[Record, ...]
+    config: Config
+    heuristic: Heuristic
+
+
+def resolve(
+    scenario: str | Path | Config,
+    heuristic: str | Path | Heuristic,
+    overrides: Mapping[str, Any] | None = None,
+) -> tuple[Config, Heuristic]:
+    """The validated configuration and heuristic; ``heuristic.*`` keys go to the heuristic."""
+    overrides = dict(overrides or {})
+    h_opts = {k.split(".", 1)[1]: v for k, v in overrides.items() if k.startswith("heuristic.")}
+    c_opts = {k: v for k, v in overrides.items() if not k.startswith("heuristic.")}
+    config = load_scenario(scenario, c_opts or None)
+    h = resolve_heuristic(heuristic)
+    if h_opts:
+        h = h.with_options(**h_opts)
+    return config, h
+
+
+def _overrides(overrides: Mapping[str, Any] | None, options: Mapping[str, Any]) -> dict:
+    out = dict(overrides or {})
+    for key, value in options.items():
+        out[key.replace("__", ".")] = value
+    return out
+
+
+def efficiency(prey_removed: np.ndarray, invite_steps: np.ndarray, power: float) -> np.ndarray:
+    """nu = prey removed / (P * robot-steps of inviting); infinite when no robot invited."""
+    removed = np.asarray(prey_removed, dtype=np.float64)
+    steps = np.asarray(invite_steps, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        nu = removed / (power * steps)
+    return np.where(steps > 0, nu, np.inf)
+
+
+def table_from_batch(
+    batch: BatchResult, config: Config, heuristic: Heuristic, seed: int
+) -> pd.DataFrame:
+    n = batch.runs.size
+    sth = pd.array(
+        [None if np.isnan(v) else int(v) for v in batch.steps_to_half], dtype="Int64"
+    )
+    return pd.DataFrame(
+        {
+            "scenario": pd.Series([config.name] * n, dtype="string"),
+            "heuristic": pd.Series([heuristic.name] * n, dtype="string"),
+            "seed": np.full(n, seed, dtype=np.int64),
+            "run": batch.runs.astype(np.int64),
+            "prey_total": np.full(n, batch.prey_total),
+            "prey_removed": batch.prey_removed,
+            "removed_pct": 100.0 * batch.prey_removed / batch.prey_total,
+            "invite_steps": batch.invite_steps.astype(np.int64),
+            "graze_steps": batch.graze_steps.astype(np.int64),
+            "nu": efficiency(batch.prey_removed, batch.invite_steps, config.invite.power),
+            "robots_full": batch.robots_full.astype(np.int64),
+            "steps_to_half": sth,
+        },
+        columns=list(COLUMNS),
+    )
+
+
+def simulate_result(
+    scenario: str | Path | Config = "paper-a",
+    heuristic: str | Path | Heuristic = "hl",
+    runs: int | Iterable[int] = 500,
+    seed: int = 0,
+    overrides: Mapping[str, Any] | None = None,
+    record: int = 0,
+    threads: int | None = None,
+    progress: bool = False,
+    **options: Any,
+) -> SimulationResult:
+    """Like :func:`simulate`, with the per-step removal curves and records kept."""
+    config, h = resolve(scenario, heuristic, _overrides(overrides, options))
+    idx = as_runs(runs)
+    if not progress or idx.size <= PROGRESS_CHUNK:
+        batches = [run_batch(config, h, idx, seed=seed, record=record, threads=threads)]
+    else:
+        from tqdm.auto import tqdm
+
+        batches = []
+        with tqdm(total=idx.size, desc=f"{config.name}/{h.name}", unit="run") as bar:
+            for start in range(0, idx.size, PROGRESS_CHUNK):
+                part = idx[start : start + PROGRESS_CHUNK]
+                k = max(0, min(record - start, part.size))
+                batches.append(run_batch(config, h, part, seed=seed, record=k, threads=threads))
+                bar.update(part.size)
+    tables = [table_from_batch(b, config, h, seed) for b in batches]
+    table = pd.concat(tables, ignore_index=True) if len(tables) > 1 else tables[0]
+    curves = np.concatenate([b.curves for b in batches]) if batches else np.zeros((0, 0))
+    records = tuple(r for b in batches for r in b.records)
+    return SimulationResult(table, curves, records, config, h)
+
+
+def simulate(
+    scenario: str | Path | Config = "paper-a",
+    heuristic: str | Path | Heuristic = "hl",
+    runs: int | Iterable[int] = 500,
+    seed: int = 0,
+    overrides: Mapping[str, Any] | None = None,
+    threads: int | None = None,
+    progress: bool = False,
+    **options: Any,
+) -> pd.DataFrame:
+    """Simulate ``runs`` runs (a count, or run indices) and return one row per run.
+
+    ``scenario`` is a shipped scenario name, a TOML path or a :class:`Config`; ``heuristic``
+    a built-in name (``hl``, ``rs``, ``rsii`` or their long names), a TOML path or a
+    :class:`Heuristic`. Options are overridden by a dict of dotted keys (``overrides=
+    {"robots.count": 30}``) or keywords with ``__`` for the dot (``robots__count=30``,
+    ``steps=500``); ``heuristic.*`` keys change the heuristic (``heuristic__hunger_threshold
+    =40``). Run r's row is the same whether it is computed alone or among others.
+    """
+    return simulate_result(
+        scenario,
+        heuristic,
+        runs,
+        seed,
+        overrides,
+        record=0,
+        threads=threads,
+        progress=progress,
+        **options,
+    ).table
