@@ -71,7 +71,9 @@ class Heuristic(BaseModel):
         try:
             return Heuristic.model_validate({**self.model_dump(), **options})
         except ValidationError as exc:
-            raise ConfigError(format_validation_error(exc, f"heuristic '{self.name}'", Heuristic)) from None
+            raise ConfigError(
+                format_validation_error(exc, f"heuristic '{self.name}'", Heuristic)
+            ) from None
 
 
 BUILTIN: dict[str, Heuristic] = {
@@ -120,4 +122,6 @@ def resolve_heuristic(heuristic: str | Path | Heuristic) -> Heuristic:
     try:
         return Heuristic.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(format_validation_error(exc, f"heuristic file '{text}'", Heuristic)) from None
+        raise ConfigError(
+            format_validation_error(exc, f"heuristic file '{text}'", Heuristic)
+        ) from None

@@ -89,9 +89,7 @@ def table_from_batch(
     batch: BatchResult, config: Config, heuristic: Heuristic, seed: int
 ) -> pd.DataFrame:
     n = batch.runs.size
-    sth = pd.array(
-        [None if np.isnan(v) else int(v) for v in batch.steps_to_half], dtype="Int64"
-    )
+    sth = pd.array([None if np.isnan(v) else int(v) for v in batch.steps_to_half], dtype="Int64")
     return pd.DataFrame(
         {
             "scenario": pd.Series([config.name] * n, dtype="string"),

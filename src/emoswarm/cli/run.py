@@ -110,7 +110,9 @@ def run(
                     "field_size": config.field.size,
                     "invite_range": config.invite.range,
                 }
-                save_record(rec, out / "records" / res.heuristic.name / f"run-{rec.run:05d}.npz", meta)
+                save_record(
+                    rec, out / "records" / res.heuristic.name / f"run-{rec.run:05d}.npz", meta
+                )
         write_toml(config.to_dict(), out / "config.toml")
         write_toml(
             {

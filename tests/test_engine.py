@@ -1,0 +1,220 @@
+"""The engine: invariants of the model, the random-walk law, determinism, and the heuristics' rules."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from conftest import small_configs
+from emoswarm.config import ConfigError, load_scenario
+from emoswarm.engine import run_batch
+from emoswarm.engine.kernel import GRAZING, SHUT_DOWN
+from emoswarm.heuristics import BUILTIN, STATES, Heuristic
+
+any_heuristic = st.builds(
+    Heuristic,
+    name=st.just("drawn"),
+    invite_states=st.frozensets(st.sampled_from(STATES)),
+    boundary=st.sampled_from(["low", "high"]),
+)
+
+
+@given(config=small_configs(), heuristic=any_heuristic, seed=st.integers(0, 1000))
+@settings(max_examples=60)
+def test_invariants_hold_at_every_step(config, heuristic, seed):
+    res = run_batch(config, heuristic, [seed % 7], seed=seed, record=1)
+    rec = res.records[0]
+    total = config.prey_total
+    removed = np.concatenate([[0.0], res.curves[0].astype(np.float64)])
+    # prey is conserved: removed + left = the prey at the start, at every step
+    np.testing.assert_allclose(rec.prey_left.sum(axis=1) + removed, total, rtol=0, atol=1e-4)
+    assert (rec.prey_left >= 0).all()
+    assert abs(rec.load[-1].sum() - res.prey_removed[0]) < 1e-9
+    # loads never exceed capacity; H and L stay in [1, 100]
+    assert (rec.load <= config.robots.capacity).all() and (rec.load >= 0).all()
+    for arr in (rec.hunger, rec.loneliness):
+        assert (arr >= 1).all() and (arr <= 100).all()
+    # a shut-down robot never moves, grazes or invites again, and it is full
+    down = rec.behaviour[:-1] == SHUT_DOWN
+    assert (rec.x[1:][down] == rec.x[:-1][down]).all()
+    assert (rec.y[1:][down] == rec.y[:-1][down]).all()
+    assert not rec.inviting[1:][down].any()
+    assert (rec.behaviour[1:][down] == SHUT_DOWN).all()
+    assert (rec.load[rec.behaviour == SHUT_DOWN] == config.robots.capacity).all()
+    # a robot invites only when grazing and in one of its heuristic's states
+    t_idx, r_idx = np.nonzero(rec.inviting)
+    for t, i in zip(t_idx, r_idx, strict=True):
+        assert rec.behaviour[t, i] == GRAZING
+        assert heuristic.invites(rec.hunger[t, i], rec.loneliness[t, i])
+    assert rec.inviting.sum() == res.invite_steps[0]
+
+
+@given(config=small_configs(), seed=st.integers(0, 1000))
+@settings(max_examples=25)
+def test_random_search_never_invites(config, seed):
+    res = run_batch(config, BUILTIN["rs"], 3, seed=seed, record=1)
+    assert (res.invite_steps == 0).all()
+    assert not res.records[0].inviting.any()
+    assert not (res.records[0].behaviour == 1).any()  # nobody is ever recruited
+
+
+def test_rs_nu_is_infinite():
+    from emoswarm.simulate import simulate
+
+    table = simulate("paper-a", heuristic="rs", runs=20, seed=2)
+    assert np.isinf(table["nu"]).all()
+    assert (table["invite_steps"] == 0).all()
+
+
+def test_random_walk_law():
+    """Free robots' mean squared displacement after N steps is l^2 N (d_rms = l sqrt N)."""
+    steps, l, robots = 400, 0.5, 4000
+    config = load_scenario(
+        "paper-a",
+        {
+            "steps": steps,
+            "robots.count": robots,
+            "robots.step_length": l,
+            "release.points": [[-1e4, -1e4]],  # far from every patch: nobody ever grazes
+        },
+    )
+    res = run_batch(config, BUILTIN["rs"], 1, seed=5, record=1)
+    rec = res.records[0]
+    d2 = (rec.x[-1] - rec.x[0]) ** 2 + (rec.y[-1] - rec.y[0]) ** 2
+    assert res.prey_removed[0] == 0
+    expected = l * l * steps
+    # |r|^2 of a long 2-D walk is ~ expected * Exp(1): standard error expected / sqrt(robots)
+    se = expected / np.sqrt(robots)
+    assert abs(d2.mean() - expected) < 4 * se, (d2.mean(), expected)
+    # every step has length l exactly
+    step_len = np.hypot(np.diff(rec.x[:, :50], axis=0), np.diff(rec.y[:, :50], axis=0))
+    np.testing.assert_allclose(step_len, l, rtol=1e-9)
+    # headings are uniform: mean displacement is zero within error
+    assert abs((rec.x[-1] - rec.x[0]).mean()) < 4 * np.sqrt(expected / 2 / robots)
+
+
+def _tallies(res):
+    return np.column_stack(
+        [res.runs, res.prey_removed, res.invite_steps, res.graze_steps, res.robots_full]
+    )
+
+
+def test_runs_do_not_depend_on_batch_or_threads():
+    config = load_scenario("paper-b", {"steps": 600})
+    h = BUILTIN["hl"]
+    full = run_batch(config, h, 12, seed=9, threads=2)
+    alone = run_batch(config, h, [7], seed=9, threads=1)
+    shuffled = run_batch(config, h, [11, 3, 7, 0], seed=9, threads=1)
+    one_thread = run_batch(config, h, 12, seed=9, threads=1)
+    assert np.array_equal(_tallies(full), _tallies(one_thread))
+    assert np.array_equal(full.curves, one_thread.curves)
+    assert np.array_equal(_tallies(full)[7], _tallies(alone)[0])
+    assert np.array_equal(full.curves[7], alone.curves[0])
+    for q, r in enumerate([11, 3, 7, 0]):
+        assert np.array_equal(_tallies(full)[r], _tallies(shuffled)[q])
+    # and different seeds or runs give different outcomes
+    other = run_batch(config, h, 12, seed=10, threads=2)
+    assert not np.array_equal(full.curves, other.curves)
+    assert len({tuple(c[-10:]) for c in full.curves}) > 1
+
+
+def test_recorded_run_equals_unrecorded():
+    config = load_scenario("paper-a", {"steps": 500})
+    h = BUILTIN["rsii"]
+    plain = run_batch(config, h, [4, 5], seed=1)
+    recorded = run_batch(config, h, [4, 5], seed=1, record=2)
+    assert np.array_equal(_tallies(plain), _tallies(recorded))
+    assert np.array_equal(plain.curves, recorded.curves)
+    rec = recorded.records[1]
+    assert rec.run == 5 and rec.x.shape == (501, 60)
+    assert np.isclose(config.prey_total - rec.prey_left[-1].sum(), recorded.prey_removed[1])
+
+
+def test_rsii_invites_exactly_while_grazing():
+    """rsii: every grazing step is an invite step, except the one in which a robot fills up."""
+    config = load_scenario("paper-a")
+    res = run_batch(config, BUILTIN["rsii"], 100, seed=3)
+    assert np.array_equal(res.invite_steps, res.graze_steps - res.robots_full)
+    some = res.invite_steps > 0
+    assert some.sum() > 90  # nearly every run finds prey
+    nu = res.prey_removed[some] / (config.invite.power * res.invite_steps[some])
+    rate_over_power = config.robots.graze_rate / config.invite.power
+    # nu sits at R_G / P, up to the last-unit steps (a few per cent above)
+    assert (nu >= rate_over_power - 1e-9).all()
+    assert np.median(nu) < 1.1 * rate_over_power
+
+
+def test_cooperation_helps_and_options_matter():
+    """Sanity of the dynamics: inviting heuristics remove more than random search."""
+    config = load_scenario("paper-a", {"steps": 1500})
+    rs = run_batch(config, BUILTIN["rs"], 60, seed=4).prey_removed.mean()
+    rsii = run_batch(config, BUILTIN["rsii"], 60, seed=4).prey_removed.mean()
+    assert rsii > 2 * rs
+    commit = load_scenario("paper-a", {"directed.signal_lost": "commit"})
+    assert not np.array_equal(
+        run_batch(config, BUILTIN["hl"], 20, seed=4).prey_removed,
+        run_batch(commit, BUILTIN["hl"], 20, seed=4).prey_removed,
+    )
+
+
+@pytest.mark.parametrize(
+    ("option", "value"),
+    [
+        ("directed.signal_lost", "commit"),
+        ("graze.on_exhausted", "search"),
+        ("graze.share", "index"),
+        ("release.scatter", 2.0),
+        ("prey.overlap", True),
+        ("prey.inside", False),
+        ("loneliness.company_radius", 5.0),
+        ("loneliness.company_count", 2),
+        ("hunger.step_up", 2.0),
+        ("hunger.initial", 100.0),
+        ("loneliness.initial", 1.0),
+    ],
+)
+def test_every_open_option_changes_something(option, value):
+    """Each documented option is wired into the kernel: switching it changes some run."""
+    base = load_scenario(
+        "paper-a",
+        {
+            "steps": 800,
+            "prey.patches": [{"count": 6, "content": 60}],
+            # fast emotions, so that every emotional state is visited within a run
+            "hunger.step_down": 5.0,
+            "loneliness.step_down": 5.0,
+        },
+    )
+    alt = base.replace({option: value})
+    emotional = option.startswith(("hunger.", "loneliness."))
+    h = BUILTIN["hl"] if emotional else BUILTIN["rsii"]  # rsii ignores H and L
+    a = run_batch(base, h, 30, seed=8)
+    b = run_batch(alt, h, 30, seed=8)
+    assert not np.array_equal(a.curves, b.curves)
+
+
+def test_prey_layout_respects_overlap_and_inside():
+    config = load_scenario("paper-a", {"prey.patches": [{"count": 40, "content": 10}]})
+    for run in range(5):
+        rec = run_batch(config.replace({"steps": 1}), BUILTIN["rs"], [run], record=1).records[0]
+        px, py = rec.prey_x, rec.prey_y
+        assert ((px >= 1) & (px <= 39) & (py >= 1) & (py <= 39)).all()
+        d = np.hypot(px[:, None] - px[None, :], py[:, None] - py[None, :])
+        assert (d[~np.eye(px.size, dtype=bool)] >= 2.0).all()
+
+
+def test_release_points_split_evenly():
+    config = load_scenario("paper-b", {"steps": 1})
+    rec = run_batch(config, BUILTIN["rs"], 1, record=1).records[0]
+    corners = {(0.0, 0.0): 0, (40.0, 0.0): 0, (40.0, 40.0): 0, (0.0, 40.0): 0}
+    for x, y in zip(rec.x[0], rec.y[0], strict=True):
+        corners[(x, y)] += 1
+    assert set(corners.values()) == {15}
+
+
+def test_dense_prey_is_refused():
+    config = load_scenario("paper-a", {"prey.patches": [{"count": 400, "content": 10}]})
+    with pytest.raises(ConfigError, match="prey.patches"):
+        run_batch(config, BUILTIN["rs"], 1)
