@@ -1,0 +1,95 @@
+"""``emoswarm sweep``: a parameter sweep on a Dask LocalCluster or an existing Dask cluster."""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import click
+import pandas as pd
+
+from emoswarm.config import ConfigError
+from emoswarm.sweep import load_sweep, run_sweep
+
+
+def format_sweep_summary(summary: pd.DataFrame, keys: tuple[str, ...]) -> str:
+    """One line per point and heuristic: the swept values, % removed with its CI, nu."""
+    cols = [(k, max(len(k), 8)) for k in keys]
+    head = " ".join(f"{k:>{w}}" for k, w in cols)
+    head += f" {'heuristic':<10} {'mean %':>7} {'95% CI':>15} {'>=50%':>6} {'median nu':>10}"
+    lines = [head, "-" * len(head)]
+    for r in summary.to_dict("records"):
+        vals = " ".join(f"{_short(r[k]):>{w}}" for k, w in cols)
+        ci = f"[{r['removed_pct_ci_low']:.1f}, {r['removed_pct_ci_high']:.1f}]"
+        nu = "inf" if math.isinf(r["nu_median"]) else f"{r['nu_median']:.1f}"
+        lines.append(
+            f"{vals} {r['heuristic']:<10} {r['removed_pct_mean']:>7.1f} {ci:>15} "
+            f"{r['runs_reaching_50']:>6} {nu:>10}"
+        )
+    return "\n".join(lines)
+
+
+def _short(value: object) -> str:
+    return f"{value:.4g}" if isinstance(value, float) else str(value)
+
+
+@click.command()
+@click.argument("sweep_file", type=click.Path(path_type=Path))
+@click.option(
+    "--out",
+    "-o",
+    type=click.Path(path_type=Path),
+    required=True,
+    help="Folder for runs/, sweep.toml, summary.parquet and plots/; run again to resume.",
+)
+@click.option(
+    "--scheduler",
+    metavar="ADDRESS",
+    default=None,
+    help="Address of a running Dask scheduler (tcp://HOST:PORT); default: a LocalCluster.",
+)
+@click.option(
+    "--workers",
+    type=click.IntRange(1),
+    default=None,
+    help="LocalCluster worker processes, one thread each [default: one per CPU core].",
+)
+@click.option("--plots/--no-plots", default=True, help="Draw heatmaps or line plots.")
+@click.option("--progress/--no-progress", default=True, help="Show a progress bar.")
+def sweep(
+    sweep_file: Path,
+    out: Path,
+    scheduler: str | None,
+    workers: int | None,
+    plots: bool,
+    progress: bool,
+) -> None:
+    """Run the parameter sweep described in SWEEP_FILE (TOML) into --out."""
+    if scheduler is not None and workers is not None:
+        raise ConfigError(
+            "--workers is for the LocalCluster; with --scheduler the cluster has its own"
+        )
+    plan = load_sweep(sweep_file)
+    click.echo(f"sweep: {plan.describe()}")
+    start = time.perf_counter()
+    report = run_sweep(
+        plan,
+        out,
+        scheduler=scheduler,
+        workers=workers,
+        progress=progress,
+        plots=plots,
+        echo=click.echo,
+    )
+    elapsed = time.perf_counter() - start
+    assert report.summary is not None
+    click.echo(format_sweep_summary(report.summary, plan.keys))
+    click.echo(
+        f"computed {len(report.computed)} of {report.chunks} chunks in {elapsed:.1f} s; "
+        f"wrote {out / 'runs'}/, {out / 'summary.parquet'}"
+        + (f" and {len(report.plots)} plots in {out / 'plots'}/" if report.plots else "")
+    )
+
+
+COMMANDS = (sweep,)

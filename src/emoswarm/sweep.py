@@ -1,0 +1,657 @@
+"""Parameter sweeps: a sweep file -> points -> chunks of runs on Dask -> a resumable Parquet dataset.
+
+A sweep file (TOML) names a base scenario, the heuristics, the runs per point, a seed and the
+points, given in exactly one of three ways::
+
+    scenario = "paper-a"          # a shipped scenario, or a TOML file (relative to this file)
+    heuristics = ["hl", "rsii"]   # built-in names or heuristic TOML files
+    runs = 100                    # runs per point and heuristic: run indices 0 .. runs-1
+    seed = 1
+    # chunk_runs = 50             # runs per task; default: about a second of work
+    [set]                         # optional: keys fixed for every point
+    steps = 1500
+    [grid]                        # every combination of the values (first key varies slowest)
+    "invite.range" = [10, 20, 30, 40]
+    "robots.count" = [30, 60, 120]
+    # or: points = [{ "invite.range" = 10 }, { "invite.range" = 20, "robots.count" = 30 }]
+    # or: [lhs] samples = 20, seed = 0, ranges = { "invite.range" = [5, 40] }  (Latin hypercube;
+    #     a range of two integers draws integers lo..hi, otherwise floats in [lo, hi])
+
+Keys are dotted configuration keys (``invite.range``); ``heuristic.*`` keys change the heuristic
+(``heuristic.hunger_threshold``). Every point is validated before anything is launched.
+
+A task is one *chunk*: the runs ``first..last`` of one point and one heuristic. Chunks are fixed
+when the sweep is planned and stored in ``DIR/sweep.toml``; a finished chunk is one Parquet file
+``DIR/runs/pPPPPP-hHH-rFFFFFFF-LLLLLLL.parquet`` written atomically by the client, so a sweep
+started again on the same folder computes only the missing chunks. A run's row depends only on
+(configuration, heuristic, seed, run index), so results are identical bit for bit whatever the
+chunking, the number of workers or the order in which chunks finish.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import json
+import math
+import os
+import re
+import tomllib
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from importlib.metadata import version
+from itertools import product
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from emoswarm.config import Config, ConfigError, format_validation_error, load_scenario
+from emoswarm.engine import make_params
+from emoswarm.heuristics import Heuristic, resolve_heuristic
+from emoswarm.simulate import resolve, simulate
+from emoswarm.stats import bootstrap_ci, summarize
+from emoswarm.store import read_table, write_table, write_toml
+
+__all__ = [
+    "Chunk",
+    "SweepFile",
+    "SweepPlan",
+    "SweepReport",
+    "compute_chunk",
+    "load_sweep",
+    "plan_sweep",
+    "read_runs",
+    "run_sweep",
+    "summarize_sweep",
+]
+
+#: CPU seconds per robot-step, measured on paper-a (1500 steps x 60 robots: 8-10 ms per run on
+#: one core); used only to size chunks, never to change results.
+SECONDS_PER_ROBOT_STEP = 1.0e-7
+#: Work aimed at per chunk: long enough that Dask's per-task overhead (~ms) stays small.
+CHUNK_SECONDS = 1.0
+
+RUNS_DIR = "runs"
+PLAN_FILE = "sweep.toml"
+SUMMARY_FILE = "summary.parquet"
+
+
+# --------------------------------------------------------------------------- the sweep file
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class LatinHypercube(_Model):
+    samples: int = Field(ge=1, le=1_000_000, description="number of points to draw")
+    seed: int | None = Field(
+        None, ge=0, description="seed of the sample (default: the sweep's seed)"
+    )
+    ranges: dict[str, list[Any]] = Field(
+        description="dotted key -> [low, high]; two integers draw integers low..high"
+    )
+
+
+class SweepFile(_Model):
+    """The schema of a sweep file (see the module docstring)."""
+
+    scenario: str = Field("paper-a", description="shipped scenario name or TOML file")
+    heuristics: list[str] = Field(min_length=1, description="heuristic names or TOML files")
+    runs: int = Field(ge=1, le=10_000_000, description="runs per point and heuristic")
+    seed: int = Field(0, ge=0, lt=2**63, description="seed of every run")
+    chunk_runs: int | None = Field(
+        None, ge=1, description="runs per task (default: about a second of work)"
+    )
+    fixed: dict[str, Any] = Field(
+        default_factory=dict, alias="set", description="keys fixed for every point"
+    )
+    grid: dict[str, Any] | None = Field(None, description="dotted key -> list of values")
+    points: list[dict[str, Any]] | None = Field(None, description="explicit points")
+    lhs: LatinHypercube | None = Field(None, description="Latin hypercube sample")
+
+
+def _flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested tables as dotted keys: TOML's ``invite.range = ..`` and ``"invite.range" = ..``."""
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        dotted = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(_flatten(value, f"{dotted}."))
+        else:
+            out[dotted] = value
+    return out
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _grid_points(grid: dict[str, Any]) -> list[dict[str, Any]]:
+    if not grid:
+        raise ConfigError("[grid] is empty: give at least one key with a list of values")
+    for key, values in grid.items():
+        if not isinstance(values, list):
+            raise ConfigError(
+                f"grid key '{key}' = {values!r}: must be a list of values, e.g. [10, 20]"
+            )
+        if not values:
+            raise ConfigError(f"grid key '{key}' = []: give at least one value")
+    keys = list(grid)
+    return [dict(zip(keys, combo, strict=True)) for combo in product(*grid.values())]
+
+
+def _lhs_points(lhs: LatinHypercube, seed: int) -> list[dict[str, Any]]:
+    from scipy.stats import qmc
+
+    ranges = _flatten(lhs.ranges) if lhs.ranges else {}
+    if not ranges:
+        raise ConfigError("[lhs] ranges is empty: give at least one key = [low, high]")
+    bounds = []
+    for key, rng in ranges.items():
+        if not (isinstance(rng, list) and len(rng) == 2 and all(map(_is_number, rng))):
+            raise ConfigError(f"lhs range '{key}' = {rng!r}: must be [low, high], two numbers")
+        if rng[0] > rng[1]:
+            raise ConfigError(f"lhs range '{key}' = {rng!r}: low must not exceed high")
+        bounds.append((rng[0], rng[1]))
+    sampler = qmc.LatinHypercube(d=len(bounds), rng=lhs.seed if lhs.seed is not None else seed)
+    unit = sampler.random(lhs.samples)
+    points = []
+    for row in unit:
+        point: dict[str, Any] = {}
+        for key, (lo, hi), u in zip(ranges, bounds, row, strict=True):
+            if isinstance(lo, int) and isinstance(hi, int):
+                point[key] = int(min(hi, lo + math.floor(u * (hi - lo + 1))))
+            else:
+                point[key] = float(lo + u * (hi - lo))
+        points.append(point)
+    return points
+
+
+def _explicit_points(points: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    if not points:
+        raise ConfigError("points = []: give at least one point")
+    return [_flatten(p) for p in points]
+
+
+# --------------------------------------------------------------------------- the plan
+
+
+_CHUNK_NAME = re.compile(r"p(\d+)-h(\d+)-r(\d+)-(\d+)")
+
+
+@dataclass(frozen=True, order=True)
+class Chunk:
+    """Runs ``first..last`` (inclusive) of point ``point`` and heuristic number ``heuristic``."""
+
+    point: int
+    heuristic: int
+    first: int
+    last: int
+
+    @property
+    def name(self) -> str:
+        return f"p{self.point:05d}-h{self.heuristic:02d}-r{self.first:07d}-{self.last:07d}"
+
+    @classmethod
+    def parse(cls, name: str) -> Chunk:
+        match = _CHUNK_NAME.fullmatch(str(name))
+        if match is None:
+            raise ValueError(f"chunk {name!r} is not of the form pPPPPP-hHH-rFFFFFFF-LLLLLLL")
+        return cls(*(int(g) for g in match.groups()))
+
+    @property
+    def runs(self) -> range:
+        return range(self.first, self.last + 1)
+
+
+@dataclass(frozen=True)
+class SweepPlan:
+    """A validated sweep: its points, the resolved cells and the chunks to compute."""
+
+    spec: dict[str, Any]  # what DIR/sweep.toml stores, without the chunks
+    keys: tuple[str, ...]
+    points: tuple[dict[str, Any], ...]
+    heuristic_names: tuple[str, ...]
+    runs: int
+    seed: int
+    cells: dict[tuple[int, int], tuple[Config, Heuristic]]
+    params: pd.DataFrame  # one row per point: "point" and the resolved value of each key
+    chunks: tuple[Chunk, ...]
+    fingerprint: str
+
+    @property
+    def total_runs(self) -> int:
+        return len(self.points) * len(self.heuristic_names) * self.runs
+
+    def describe(self) -> str:
+        return (
+            f"{len(self.points)} points x {len(self.heuristic_names)} heuristics x "
+            f"{self.runs} runs = {self.total_runs} runs in {len(self.chunks)} chunks"
+        )
+
+
+def _point_label(index: int, point: dict[str, Any]) -> str:
+    values = ", ".join(f"{k}={v!r}" for k, v in point.items())
+    return f"point {index} ({values})" if values else f"point {index}"
+
+
+def _locate(text: str, base_dir: Path | None) -> str:
+    """A file named in a sweep file is relative to that file; names stay names."""
+    if base_dir is not None and not Path(text).is_absolute() and (base_dir / text).is_file():
+        return str(base_dir / text)
+    return text
+
+
+def _resolved_value(key: str, config: Config, heuristic: Heuristic) -> Any:
+    if key.startswith("heuristic."):
+        node: Any = heuristic.model_dump(mode="json")
+        parts = key.split(".")[1:]
+    else:
+        node = config.to_dict()
+        parts = key.split(".")
+    for part in parts:
+        node = node[part]
+    if isinstance(node, list | dict):
+        return json.dumps(sorted(node) if key.endswith("invite_states") else node)
+    return node
+
+
+def _heuristic_data(h: Heuristic) -> dict[str, Any]:
+    return h.model_dump(mode="json") | {"invite_states": sorted(h.invite_states)}
+
+
+def _estimate_chunk_runs(config: Config, runs: int) -> int:
+    seconds = config.steps * config.robots.count * SECONDS_PER_ROBOT_STEP
+    per_chunk = max(1, int(CHUNK_SECONDS / max(seconds, 1e-12)))
+    count = math.ceil(runs / per_chunk)
+    return math.ceil(runs / count)  # even chunks: 100 runs at 60 per chunk -> 2 x 50
+
+
+def _chunks(cell: tuple[int, int], runs: int, size: int) -> list[Chunk]:
+    return [
+        Chunk(cell[0], cell[1], first, min(first + size, runs) - 1)
+        for first in range(0, runs, size)
+    ]
+
+
+def plan_sweep(
+    data: dict[str, Any], base_dir: Path | None = None, source: str = "sweep"
+) -> SweepPlan:
+    """Validate a sweep file's data and every one of its points; raise ConfigError naming them."""
+    try:
+        spec = SweepFile.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(exc, source, SweepFile)) from None
+    ways = [w for w in ("grid", "points", "lhs") if getattr(spec, w) is not None]
+    if len(ways) != 1:
+        raise ConfigError(
+            f"{source}: give exactly one of [grid], points or [lhs]"
+            + (f" (found {', '.join(ways)})" if ways else "")
+        )
+    fixed = _flatten(spec.fixed)
+    try:
+        if spec.grid is not None:
+            points = _grid_points(_flatten(spec.grid))
+        elif spec.points is not None:
+            points = _explicit_points(spec.points)
+        else:
+            assert spec.lhs is not None
+            points = _lhs_points(spec.lhs, spec.seed)
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+    keys: list[str] = []
+    for point in points:
+        keys.extend(k for k in point if k not in keys)
+    both = [k for k in keys if k in fixed]
+    if both:
+        raise ConfigError(f"{source}: key '{both[0]}' is both in [set] and swept; keep one")
+
+    try:
+        base = load_scenario(_locate(spec.scenario, base_dir))
+        heuristics = [resolve_heuristic(_locate(h, base_dir)) for h in spec.heuristics]
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+    names = [h.name for h in heuristics]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"{source}: heuristics = {spec.heuristics}: names repeat ({names})")
+
+    cells: dict[tuple[int, int], tuple[Config, Heuristic]] = {}
+    errors: list[str] = []
+    for i, point in enumerate(points):
+        for j, h in enumerate(heuristics):
+            try:
+                config, hp = resolve(base, h, {**fixed, **point})
+                make_params(config, hp)  # the engine's own checks (prey layout fits)
+            except ConfigError as exc:
+                message = f"{_point_label(i, point)}: {exc}"
+                if message not in errors:
+                    errors.append(message)
+                break
+            cells[(i, j)] = (config, hp)
+    if errors:
+        shown = "\n".join(errors[:10])
+        more = f"\n... and {len(errors) - 10} more bad points" if len(errors) > 10 else ""
+        raise ConfigError(
+            f"{source}: {len(errors)} of {len(points)} points are invalid:\n{shown}{more}"
+        )
+
+    params = pd.DataFrame(
+        {
+            "point": np.arange(len(points), dtype=np.int64),
+            **{
+                key: [_resolved_value(key, *cells[(i, 0)]) for i in range(len(points))]
+                for key in keys
+            },
+        }
+    )
+    chunks: list[Chunk] = []
+    for (i, j), (config, _) in cells.items():
+        size = spec.chunk_runs or _estimate_chunk_runs(config, spec.runs)
+        chunks.extend(_chunks((i, j), spec.runs, min(size, spec.runs)))
+
+    identity = {
+        "runs": spec.runs,
+        "seed": spec.seed,
+        "cells": [[c.to_dict(), _heuristic_data(h)] for c, h in cells.values()],
+    }
+    fingerprint = hashlib.sha256(json.dumps(identity, sort_keys=True).encode("utf-8")).hexdigest()
+    stored = {
+        "emoswarm": version("emoswarm"),
+        "fingerprint": fingerprint,
+        "scenario": spec.scenario,
+        "heuristics": list(spec.heuristics),
+        "runs": spec.runs,
+        "seed": spec.seed,
+        "sampling": ways[0],
+        "keys": keys,
+        "set": fixed,
+        "points": points,
+        "base": base.to_dict(),
+        "heuristic": {h.name: _heuristic_data(h) for h in heuristics},
+    }
+    if spec.lhs is not None:
+        stored["lhs"] = spec.lhs.model_dump(exclude_none=True)
+    return SweepPlan(
+        spec=stored,
+        keys=tuple(keys),
+        points=tuple(points),
+        heuristic_names=tuple(names),
+        runs=spec.runs,
+        seed=spec.seed,
+        cells=cells,
+        params=params,
+        chunks=tuple(chunks),
+        fingerprint=fingerprint,
+    )
+
+
+def load_sweep(path: Path | str) -> SweepPlan:
+    """Read, validate and plan a sweep file."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"cannot read sweep file '{path}': {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"sweep file '{path}' is not valid TOML: {exc}") from None
+    return plan_sweep(data, base_dir=path.parent, source=f"sweep file '{path}'")
+
+
+# --------------------------------------------------------------------------- the output folder
+
+
+def _stored_plan(out: Path) -> dict[str, Any] | None:
+    path = out / PLAN_FILE
+    if not path.is_file():
+        return None
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError(f"--out {out}: cannot read {path}: {exc}") from None
+
+
+def _differences(stored: dict[str, Any], spec: dict[str, Any]) -> str:
+    names = ("scenario", "heuristics", "runs", "seed", "set", "points", "base", "heuristic")
+    diff = [k for k in names if stored.get(k) != spec.get(k)]
+    return ", ".join(diff) if diff else "the resolved configurations"
+
+
+def prepare_out(plan: SweepPlan, out: Path) -> tuple[SweepPlan, bool]:
+    """The plan to follow in ``out`` (the stored chunks when resuming) and whether it resumes.
+
+    Refuses a folder that holds a different sweep or something that is not a sweep.
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: exists and is not a folder")
+    stored = _stored_plan(out)
+    if stored is None:
+        if out.is_dir() and any(out.iterdir()):
+            raise ConfigError(
+                f"--out {out}: the folder is not empty and holds no {PLAN_FILE}; "
+                "give a new or empty folder"
+            )
+        return plan, False
+    if stored.get("fingerprint") != plan.fingerprint:
+        raise ConfigError(
+            f"--out {out} holds a different sweep (its {PLAN_FILE} differs in: "
+            f"{_differences(stored, plan.spec)}); give another --out, or delete the folder "
+            "to start this sweep afresh"
+        )
+    try:
+        chunks = tuple(Chunk.parse(name) for name in stored.get("chunks", []))
+    except ValueError as exc:
+        raise ConfigError(f"--out {out}: {PLAN_FILE}: {exc}") from None
+    expected = {(c.point, c.heuristic, r) for c in plan.chunks for r in c.runs}
+    got = [(c.point, c.heuristic, r) for c in chunks for r in c.runs]
+    if set(got) != expected or len(got) != len(expected):
+        raise ConfigError(f"--out {out}: the chunks in {PLAN_FILE} do not cover the sweep's runs")
+    return _replace_chunks(plan, chunks), True
+
+
+def _replace_chunks(plan: SweepPlan, chunks: tuple[Chunk, ...]) -> SweepPlan:
+    from dataclasses import replace
+
+    return replace(plan, chunks=chunks)
+
+
+def chunk_path(out: Path, chunk: Chunk) -> Path:
+    return Path(out) / RUNS_DIR / f"{chunk.name}.parquet"
+
+
+def write_plan(plan: SweepPlan, out: Path) -> None:
+    data = {**plan.spec, "chunks": [c.name for c in plan.chunks]}
+    write_toml(data, Path(out) / PLAN_FILE)
+
+
+# --------------------------------------------------------------------------- computing
+
+
+def compute_chunk(
+    config: Config, heuristic: Heuristic, seed: int, first: int, last: int
+) -> pd.DataFrame:
+    """One chunk's run table (runs first..last), on one thread: what a Dask task runs."""
+    return simulate(config, heuristic, runs=range(first, last + 1), seed=seed, threads=1)
+
+
+def chunk_table(plan: SweepPlan, chunk: Chunk, table: pd.DataFrame) -> pd.DataFrame:
+    """A chunk's run table with the point's index and parameters in front."""
+    row = plan.params.iloc[chunk.point]
+    front = pd.DataFrame(
+        {
+            col: pd.Series([row[col]] * len(table), dtype=plan.params[col].dtype)
+            for col in plan.params
+        }
+    )
+    return pd.concat([front, table.reset_index(drop=True)], axis=1)
+
+
+@dataclass
+class SweepReport:
+    """What a call of :func:`run_sweep` did."""
+
+    out: Path
+    chunks: int
+    already_done: int
+    computed: list[str] = field(default_factory=list)
+    resumed: bool = False
+    dashboard: str | None = None
+    summary: pd.DataFrame | None = None
+    plots: list[Path] = field(default_factory=list)
+
+
+def _local_cluster(workers: int | None) -> Any:
+    from distributed import LocalCluster
+
+    n = workers or len(os.sched_getaffinity(0))
+    return LocalCluster(
+        n_workers=n,
+        threads_per_worker=1,  # one run-chunk per core; Numba also runs on one thread per task
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address="127.0.0.1:0",
+        env={"NUMBA_NUM_THREADS": "1"},
+    )
+
+
+def _connect(scheduler: str) -> Any:
+    from distributed import Client
+
+    try:
+        return Client(scheduler, timeout="20s")
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise ConfigError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+
+
+def run_sweep(
+    plan: SweepPlan,
+    out: Path | str,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    client: Any = None,
+    progress: bool = True,
+    plots: bool = True,
+    echo: Callable[[str], None] = print,
+) -> SweepReport:
+    """Compute the missing chunks of a sweep into ``out``, then its summary and plots.
+
+    Without ``scheduler`` or ``client`` a Dask ``LocalCluster`` is started (``workers``
+    processes, default one per core, one thread each) and closed at the end.
+    """
+    out = Path(out)
+    plan, resumed = prepare_out(plan, out)
+    done = {c.name for c in plan.chunks if chunk_path(out, c).is_file()}
+    todo = [c for c in plan.chunks if c.name not in done]
+    report = SweepReport(out, len(plan.chunks), len(done), resumed=resumed)
+    if resumed:
+        echo(
+            f"resuming {out}: {len(done)} of {len(plan.chunks)} chunks done, {len(todo)} to compute"
+        )
+    if todo:
+        own_cluster = None
+        if client is None:
+            if scheduler is not None:
+                client = _connect(scheduler)
+            else:
+                from distributed import Client
+
+                own_cluster = _local_cluster(workers)
+                client = Client(own_cluster)
+            own_client = True
+        else:
+            own_client = False
+        try:
+            report.dashboard = client.dashboard_link
+            if report.dashboard:
+                note = (
+                    "" if importlib.util.find_spec("bokeh") else " (pip install bokeh to view it)"
+                )
+                echo(f"dask dashboard: {report.dashboard}{note}")
+            if not resumed:
+                write_plan(plan, out)
+            report.computed = _compute(plan, out, todo, client, progress, len(done))
+        finally:
+            if own_client:
+                client.close()
+            if own_cluster is not None:
+                own_cluster.close()
+    elif not resumed:
+        write_plan(plan, out)
+    table = read_runs(out, plan)
+    report.summary = summarize_sweep(table, plan)
+    write_table(report.summary, out / SUMMARY_FILE)
+    if plots:
+        from emoswarm.sweep_plots import plot_sweep
+
+        report.plots = plot_sweep(report.summary, plan.keys, out / "plots")
+    return report
+
+
+def _compute(
+    plan: SweepPlan, out: Path, todo: list[Chunk], client: Any, progress: bool, done: int
+) -> list[str]:
+    from distributed import as_completed
+    from tqdm.auto import tqdm
+
+    token = uuid.uuid4().hex[:8]  # a restarted client must not collide with its old tasks
+    futures = []
+    chunks = {}
+    for c in todo:
+        config, h = plan.cells[(c.point, c.heuristic)]
+        fut = client.submit(
+            compute_chunk, config, h, plan.seed, c.first, c.last, key=f"emoswarm-{token}-{c.name}"
+        )
+        futures.append(fut)
+        chunks[fut.key] = c
+    computed = []
+    with tqdm(
+        total=len(plan.chunks), initial=done, unit="chunk", desc="sweep", disable=not progress
+    ) as bar:
+        for fut in as_completed(futures):
+            chunk = chunks[fut.key]
+            write_table(chunk_table(plan, chunk, fut.result()), chunk_path(out, chunk))
+            fut.release()
+            computed.append(chunk.name)
+            bar.update(1)
+    return computed
+
+
+# --------------------------------------------------------------------------- results
+
+
+def read_runs(out: Path | str, plan: SweepPlan | None = None) -> pd.DataFrame:
+    """The sweep's run table, ordered by point, heuristic and run."""
+    out = Path(out)
+    if plan is None:
+        files = sorted((out / RUNS_DIR).glob("p*.parquet"))
+    else:
+        files = [chunk_path(out, c) for c in sorted(plan.chunks)]
+    if not files:
+        raise ConfigError(f"{out / RUNS_DIR}: no finished chunks")
+    table = pd.concat([read_table(f) for f in files], ignore_index=True)
+    order = {name: i for i, name in enumerate(plan.heuristic_names)} if plan else None
+    if order is not None:
+        table = table.assign(_h=table["heuristic"].map(order))
+        table = table.sort_values(["point", "_h", "run"], kind="stable").drop(columns="_h")
+    return table.reset_index(drop=True)
+
+
+def summarize_sweep(table: pd.DataFrame, plan: SweepPlan) -> pd.DataFrame:
+    """Per point and heuristic: removed_pct and nu (mean, median, 95 % CIs), runs reaching 50 %."""
+    rows = []
+    for (point, _), cell in table.groupby(["point", "heuristic"], sort=False):
+        base = summarize(cell).iloc[0].to_dict()
+        nu = cell["nu"].to_numpy(dtype=np.float64)
+        finite = nu[np.isfinite(nu)]
+        lo, hi = bootstrap_ci(finite) if finite.size else (float("nan"), float("nan"))
+        params = plan.params.iloc[int(point)].to_dict()
+        rows.append({**params, **base, "nu_mean_ci_low": lo, "nu_mean_ci_high": hi})
+    summary = pd.DataFrame(rows)
+    for col in plan.params:
+        summary[col] = summary[col].astype(plan.params[col].dtype)
+    return summary
