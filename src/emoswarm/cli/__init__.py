@@ -36,6 +36,9 @@ def _register() -> None:
 
     for command in run.COMMANDS:
         main.add_command(command)
+    from emoswarm.cli.sweep import sweep
+
+    main.add_command(sweep)
 
 
 _register()
