@@ -32,13 +32,16 @@ def main() -> None:
 
 
 def _register() -> None:
-    from emoswarm.cli import run
+    from emoswarm.cli import run, viewer
 
-    for command in run.COMMANDS:
+    for command in run.COMMANDS + viewer.COMMANDS:
         main.add_command(command)
     from emoswarm.cli.sweep import sweep
 
     main.add_command(sweep)
+    from emoswarm.cli.reproduce import reproduce
+
+    main.add_command(reproduce)
 
 
 _register()

@@ -1,0 +1,183 @@
+"""``emoswarm animate`` and ``emoswarm view``: watch a run as a GIF/MP4 or in the browser."""
+
+from __future__ import annotations
+
+import re
+import webbrowser
+from collections.abc import Callable
+from pathlib import Path
+
+import click
+
+from emoswarm.cli.common import parse_sets, set_option, split_heuristics
+from emoswarm.config import ConfigError
+from emoswarm.viewer.replay import Replay, from_records, from_simulation
+
+
+def _runs(text: str | None) -> list[int] | None:
+    if text is None:
+        return None
+    out = []
+    for item in text.split(","):
+        item = item.strip()
+        if not item.isdigit():
+            raise ConfigError(f"--run {text!r}: expected run indices >= 0, e.g. 0 or 0,3")
+        out.append(int(item))
+    if not out:
+        raise ConfigError(f"--run {text!r}: name at least one run index")
+    return out
+
+
+def _source_options(f: Callable) -> Callable:
+    f = click.option(
+        "--from",
+        "from_dir",
+        type=click.Path(path_type=Path, file_okay=False),
+        default=None,
+        help="Render runs recorded by `emoswarm run --record K --out DIR` instead of simulating.",
+    )(f)
+    f = set_option(f)
+    f = click.option(
+        "--run",
+        "-r",
+        "run",
+        default=None,
+        help="Run index, or a comma list shown side by side [default: 0, or the first recorded].",
+    )(f)
+    f = click.option(
+        "--seed",
+        type=click.IntRange(0, 2**63 - 1),
+        default=None,
+        help="Seed of the random stream [default: 0].",
+    )(f)
+    f = click.option(
+        "--heuristic",
+        "-H",
+        default=None,
+        help="Heuristic, or a comma list shown side by side (same seed and layout) "
+        "[default: hl, or every recorded one with --from].",
+    )(f)
+    return click.argument("scenario", required=False)(f)
+
+
+def _replays(
+    scenario: str | None,
+    heuristic: str | None,
+    seed: int | None,
+    run: str | None,
+    sets: tuple[str, ...],
+    from_dir: Path | None,
+) -> list[Replay]:
+    runs = _runs(run)
+    if from_dir is not None:
+        if scenario is not None:
+            raise ConfigError(
+                f"SCENARIO {scenario!r} with --from {from_dir}: give one; "
+                "recorded runs carry their own scenario"
+            )
+        if seed is not None or sets:
+            raise ConfigError("--seed and --set do not apply to --from: recorded runs are fixed")
+        names = split_heuristics(heuristic) if heuristic is not None else None
+        return from_records(from_dir, names, runs)
+    if scenario is None:
+        raise ConfigError("name a SCENARIO (see `emoswarm scenarios`) or give --from DIR")
+    names = split_heuristics(heuristic or "hl")
+    return from_simulation(scenario, names, runs or [0], seed or 0, parse_sets(sets))
+
+
+def _default_name(replays: list[Replay], suffix: str) -> Path:
+    first = replays[0]
+    heur = "-".join(dict.fromkeys(p.heuristic for p in replays))
+    runs = "-".join(str(r) for r in dict.fromkeys(p.run for p in replays))
+    stem = f"{first.scenario}-{heur}-seed{first.seed}-run{runs}"
+    return Path(re.sub(r"[^A-Za-z0-9_.-]+", "_", stem)[:120] + suffix)
+
+
+@click.command()
+@_source_options
+@click.option(
+    "--out",
+    "-o",
+    type=click.Path(path_type=Path, dir_okay=False),
+    required=True,
+    help="The animation file: .gif (Pillow) or .mp4 (bundled ffmpeg); replaced if it exists.",
+)
+@click.option(
+    "--fps",
+    type=click.FloatRange(min=0, min_open=True, max=120),
+    default=20.0,
+    show_default=True,
+    help="Frames per second.",
+)
+@click.option(
+    "--every",
+    type=click.IntRange(1),
+    default=5,
+    show_default=True,
+    help="Draw every K-th step (and always the last).",
+)
+@click.option(
+    "--size",
+    type=click.IntRange(160, 2000),
+    default=480,
+    show_default=True,
+    help="Pixels of one run's panel (width = panels x size).",
+)
+@click.option("--progress/--no-progress", default=True, help="Show a progress bar.")
+def animate(
+    scenario: str | None,
+    heuristic: str | None,
+    seed: int | None,
+    run: str | None,
+    sets: tuple[str, ...],
+    from_dir: Path | None,
+    out: Path,
+    fps: float,
+    every: int,
+    size: int,
+    progress: bool,
+) -> None:
+    """Render a run of SCENARIO (or a recorded run, --from DIR) as a GIF or MP4."""
+    from emoswarm.viewer.animate import animate as render
+    from emoswarm.viewer.animate import check_animation_path
+
+    check_animation_path(out)
+    replays = _replays(scenario, heuristic, seed, run, sets, from_dir)
+    frames = render(replays, out, fps=fps, every=every, size=size, progress=progress)
+    click.echo(f"wrote {out} ({frames} frames, {out.stat().st_size / 1e6:.2f} MB)")
+
+
+@click.command()
+@_source_options
+@click.option(
+    "--out",
+    "-o",
+    type=click.Path(path_type=Path, dir_okay=False),
+    default=None,
+    help="The HTML file [default: SCENARIO-HEURISTIC-seedS-runR.html here]; replaced if it exists.",
+)
+@click.option("--open/--no-open", "open_", default=True, help="Open it in the default browser.")
+def view(
+    scenario: str | None,
+    heuristic: str | None,
+    seed: int | None,
+    run: str | None,
+    sets: tuple[str, ...],
+    from_dir: Path | None,
+    out: Path | None,
+    open_: bool,
+) -> None:
+    """Write an interactive replay of a run as one self-contained HTML file, and open it."""
+    from emoswarm.viewer.html import write_html
+
+    if out is not None and out.suffix.lower() not in (".html", ".htm"):
+        raise ConfigError(f"--out {out}: the replay is an HTML page; allowed: .html, .htm")
+    replays = _replays(scenario, heuristic, seed, run, sets, from_dir)
+    out = out or _default_name(replays, ".html")
+    size = write_html(replays, out)
+    click.echo(f"wrote {out} ({size / 1e6:.2f} MB)")
+    if open_:
+        webbrowser.open(out.resolve().as_uri())
+
+
+COMMANDS = (animate, view)

@@ -1,0 +1,296 @@
+"""Animations of recorded runs: GIF (Pillow) or MP4 (the ffmpeg that imageio-ffmpeg ships).
+
+Each frame shows, per run, the field's edge, the patches (a dashed outline for the patch and a
+disc whose area is proportional to the prey left in it, the fullest patch at release filling its
+outline), robots coloured by behaviour, invite ranges as faint circles around inviting robots,
+the step and the % of the total prey removed. Several runs are drawn side by side on one scale.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Circle, Rectangle
+from PIL import Image
+from tqdm.auto import tqdm
+
+from emoswarm.config import ConfigError
+from emoswarm.store import atomic_write
+from emoswarm.viewer.replay import CATEGORIES, Replay
+from emoswarm.viewer.style import INVITE_COLOUR, PREY_COLOUR, palette
+
+__all__ = ["FORMATS", "Scene", "animate", "extent", "frame_steps", "render_png"]
+
+FORMATS = (".gif", ".mp4")
+DPI = 100
+LEGEND_PX = 56  # height of the legend strip below the panels
+MAX_COLUMNS = 3
+
+
+def frame_steps(steps: int, every: int) -> list[int]:
+    """The steps drawn: 0, every, 2*every, ... and always the last step."""
+    if every < 1:
+        raise ConfigError(f"--every {every}: must be a whole number of steps >= 1")
+    out = list(range(0, steps + 1, every))
+    if out[-1] != steps:
+        out.append(steps)
+    return out
+
+
+def extent(replays: Sequence[Replay], margin: float = 1.0) -> tuple[float, float, float, float]:
+    """A square (x0, x1, y0, y1) holding the field and every robot at every step of every run."""
+    xs = [0.0, max(p.field_size for p in replays)]
+    ys = list(xs)
+    for p in replays:
+        xs += [float(np.min(p.record.x)), float(np.max(p.record.x))]
+        ys += [float(np.min(p.record.y)), float(np.max(p.record.y))]
+    x0, x1, y0, y1 = min(xs) - margin, max(xs) + margin, min(ys) - margin, max(ys) + margin
+    span = max(x1 - x0, y1 - y0)
+    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+    return cx - span / 2, cx + span / 2, cy - span / 2, cy + span / 2
+
+
+class Scene:
+    """A matplotlib figure of the panels whose artists are updated in place for each step."""
+
+    def __init__(self, replays: Sequence[Replay], size: int = 480) -> None:
+        if not replays:
+            raise ConfigError("nothing to draw: no recorded run")
+        self.replays = list(replays)
+        n = len(self.replays)
+        cols = min(n, MAX_COLUMNS)
+        rows = math.ceil(n / cols)
+        # Pixel sizes a multiple of 16 keep H.264 encoders from rescaling.
+        size = max(160, int(size) // 16 * 16)
+        width = cols * size
+        height = -(-(rows * size + LEGEND_PX) // 16) * 16
+        self.shape = (height, width)
+        self.figure = Figure(figsize=(width / DPI, height / DPI), dpi=DPI, facecolor="white")
+        self.canvas = FigureCanvasAgg(self.figure)
+        x0, x1, y0, y1 = extent(self.replays)
+        pad_top, pad = 30, 6  # pixels for the panel's title, and around it
+        side = size - pad_top - pad
+        pt_per_unit = side / (x1 - x0) * 72.0 / DPI
+        colours = np.array(palette())
+        self.panels = []
+        for i, rp in enumerate(self.replays):
+            r, c = divmod(i, cols)
+            left = (c * size + (size - side) / 2) / width
+            bottom = (height - (r * size + pad_top + side)) / height
+            ax = self.figure.add_axes((left, bottom, side / width, side / height))
+            ax.set_xlim(x0, x1)
+            ax.set_ylim(y0, y1)
+            ax.set_xticks([])
+            ax.set_yticks([])
+            for spine in ax.spines.values():
+                spine.set_color("#bbbbbb")
+            f = rp.field_size
+            ax.add_patch(Rectangle((0, 0), f, f, fill=False, lw=1.2, ec="#444444", zorder=1))
+            rec = rp.record
+            radius = float(rec.prey_radius)
+            for px, py in zip(rec.prey_x, rec.prey_y, strict=True):
+                ax.add_patch(
+                    Circle((px, py), radius, fill=False, ls="--", lw=0.6, ec="#888888", zorder=1)
+                )
+            full = float(np.max(rec.prey_left[0])) or 1.0
+            prey = ax.scatter(
+                rec.prey_x, rec.prey_y, s=0, c=PREY_COLOUR, alpha=0.75, lw=0, zorder=2
+            )
+            invite = ax.scatter(
+                [],
+                [],
+                s=(2 * rp.invite_range * pt_per_unit) ** 2,
+                facecolors="none",
+                edgecolors=INVITE_COLOUR,
+                alpha=0.22,
+                lw=0.8,
+                zorder=2,
+            )
+            dot = max(3.0, side / 90.0)
+            robots = ax.scatter(rec.x[0], rec.y[0], s=dot**2, lw=0.3, ec="white", zorder=3)
+            ax.set_title(rp.label, fontsize=11, loc="left", pad=4)
+            status = ax.text(
+                0.99,
+                1.01,
+                "",
+                transform=ax.transAxes,
+                ha="right",
+                va="bottom",
+                fontsize=9,
+                family="monospace",
+            )
+            self.panels.append(
+                {
+                    "prey": prey,
+                    "invite": invite,
+                    "robots": robots,
+                    "status": status,
+                    "codes": rp.categories(),
+                    "removed": rp.removed_pct(),
+                    "prey_scale": (2 * radius * pt_per_unit) ** 2 / full,
+                }
+            )
+        self.colours = colours
+        handles = [
+            Line2D([], [], ls="", marker="o", ms=7, mfc=col, mec="white", label=name)
+            for name, col in zip(CATEGORIES, colours, strict=True)
+        ]
+        handles += [
+            Line2D(
+                [],
+                [],
+                ls="",
+                marker="o",
+                ms=9,
+                mfc=PREY_COLOUR,
+                mec="none",
+                alpha=0.75,
+                label="prey left (area)",
+            ),
+            Line2D(
+                [],
+                [],
+                ls="",
+                marker="o",
+                ms=11,
+                mfc="none",
+                mec=INVITE_COLOUR,
+                alpha=0.5,
+                label="invite range",
+            ),
+        ]
+        self.figure.legend(
+            handles=handles,
+            loc="lower center",
+            ncol=min(len(handles), max(3, width // 130)),
+            frameon=False,
+            fontsize=9,
+            handletextpad=0.3,
+            columnspacing=1.0,
+        )
+
+    def draw(self, step: int) -> np.ndarray:
+        """The frame at ``step`` as uint8 RGB [height, width, 3]."""
+        for rp, pan in zip(self.replays, self.panels, strict=True):
+            rec = rp.record
+            t = min(int(step), rp.steps)
+            xy = np.column_stack([rec.x[t], rec.y[t]])
+            codes = pan["codes"][t]
+            pan["robots"].set_offsets(xy)
+            pan["robots"].set_facecolors(self.colours[codes])
+            pan["prey"].set_sizes(np.asarray(rec.prey_left[t], dtype=float) * pan["prey_scale"])
+            inviting = np.asarray(rec.inviting[t], dtype=bool)
+            pan["invite"].set_offsets(xy[inviting] if inviting.any() else np.empty((0, 2)))
+            pan["status"].set_text(
+                f"step {t:>{len(str(rp.steps))}}/{rp.steps}  {pan['removed'][t]:5.1f} % removed"
+            )
+        self.canvas.draw()
+        rgba = np.asarray(self.canvas.buffer_rgba())
+        return np.ascontiguousarray(rgba[..., :3])
+
+    def close(self) -> None:
+        self.figure.clear()
+
+
+def _frames(scene: Scene, steps: Sequence[int], progress: bool, desc: str) -> Iterator[np.ndarray]:
+    with tqdm(total=len(steps), desc=desc, unit="frame", disable=not progress) as bar:
+        for t in steps:
+            yield scene.draw(t)
+            bar.update(1)
+
+
+def check_animation_path(out: Path) -> str:
+    """The format of ``out`` from its extension, or a ConfigError naming what is allowed."""
+    suffix = Path(out).suffix.lower()
+    if suffix not in FORMATS:
+        raise ConfigError(
+            f"--out {out}: unknown animation format {suffix or '(no extension)'!r}; "
+            f"allowed: {', '.join(FORMATS)}"
+        )
+    return suffix
+
+
+def animate(
+    replays: Sequence[Replay],
+    out: Path,
+    fps: float = 20.0,
+    every: int = 5,
+    size: int = 480,
+    progress: bool = True,
+) -> int:
+    """Write the runs as a GIF or MP4 (chosen by ``out``'s extension); return the frame count."""
+    suffix = check_animation_path(out)
+    if not fps > 0:
+        raise ConfigError(f"--fps {fps}: must be > 0 frames per second")
+    steps = frame_steps(min(p.steps for p in replays), every)
+    scene = Scene(replays, size)
+    desc = f"rendering {Path(out).name}"
+    try:
+        if suffix == ".gif":
+            frames = [
+                Image.fromarray(f).quantize(
+                    colors=255, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE
+                )
+                for f in _frames(scene, steps, progress, desc)
+            ]
+            duration = max(
+                20, round(1000.0 / fps)
+            )  # GIF delays are in 1/100 s; browsers floor at 20 ms
+
+            def write_gif(tmp: Path) -> None:
+                frames[0].save(
+                    tmp,
+                    format="GIF",
+                    save_all=True,
+                    append_images=frames[1:],
+                    duration=duration,
+                    loop=0,
+                    disposal=1,
+                )
+
+            atomic_write(Path(out), write_gif)
+        else:
+            import imageio_ffmpeg
+
+            height, width = scene.shape
+
+            def write_mp4(tmp: Path) -> None:
+                writer = imageio_ffmpeg.write_frames(
+                    str(tmp),
+                    (width, height),
+                    fps=fps,
+                    codec="libx264",
+                    pix_fmt_out="yuv420p",
+                    quality=7,
+                    output_params=["-f", "mp4"],
+                    ffmpeg_log_level="error",
+                )
+                writer.send(None)
+                try:
+                    for frame in _frames(scene, steps, progress, desc):
+                        writer.send(frame)
+                finally:
+                    writer.close()
+
+            atomic_write(Path(out), write_mp4)
+    finally:
+        scene.close()
+    return len(steps)
+
+
+def render_png(replays: Sequence[Replay], step: int, out: Path, size: int = 480) -> None:
+    """One frame as a PNG (e.g. for a document)."""
+    scene = Scene(replays, size)
+    try:
+        frame = scene.draw(step)
+    finally:
+        scene.close()
+    atomic_write(
+        Path(out), lambda tmp: Image.fromarray(frame).save(tmp, format="PNG", optimize=True)
+    )
