@@ -75,6 +75,9 @@ SECONDS_PER_ROBOT_STEP = 1.0e-7
 #: Work aimed at per chunk: long enough that Dask's per-task overhead (~ms) stays small.
 CHUNK_SECONDS = 1.0
 
+#: How long to keep trying to reach a --scheduler before giving up [seconds].
+CONNECT_TIMEOUT = 20.0
+
 RUNS_DIR = "runs"
 PLAN_FILE = "sweep.toml"
 SUMMARY_FILE = "summary.parquet"
@@ -523,7 +526,7 @@ def _connect(scheduler: str) -> Any:
     from distributed import Client
 
     try:
-        return Client(scheduler, timeout="20s")
+        return Client(scheduler, timeout=CONNECT_TIMEOUT)
     except (OSError, TimeoutError, ValueError) as exc:
         raise ConfigError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
 
