@@ -91,6 +91,7 @@
   const container = document.getElementById("panels");
   panels.forEach((q, idx) => {
     const box = el("section", { class: "panel", id: "panel-" + idx });
+    box.style.width = FIELD_PX + "px";
     box.append(el("h2", { class: "label" }, q.meta.label));
     const readout = el("div", { class: "readout" });
     q.removedEl = el("span", { class: "removed" }, "");
@@ -211,19 +212,28 @@
     }
     const base = step * n;
     if (ui.ranges.checked) {
-      c.strokeStyle = DATA.invite_colour;
-      c.fillStyle = DATA.invite_colour;
-      c.lineWidth = 1;
+      // One path for all ranges, filled once: overlapping ranges show their union, not a stack.
+      const R = m.invite_range * unit;
+      c.beginPath();
+      let any = false;
       for (let i = 0; i < n; i++) {
         if (q.code[base + i] !== DATA.inviting_code) continue;
-        c.beginPath();
-        c.arc(sx(q.x[base + i]), sy(q.y[base + i]), m.invite_range * unit, 0, 2 * Math.PI);
-        c.globalAlpha = 0.035;
-        c.fill();
-        c.globalAlpha = 0.3;
-        c.stroke();
+        const cx = sx(q.x[base + i]);
+        const cy = sy(q.y[base + i]);
+        c.moveTo(cx + R, cy);
+        c.arc(cx, cy, R, 0, 2 * Math.PI);
+        any = true;
       }
-      c.globalAlpha = 1;
+      if (any) {
+        c.fillStyle = DATA.invite_colour;
+        c.strokeStyle = DATA.invite_colour;
+        c.lineWidth = 1;
+        c.globalAlpha = 0.06;
+        c.fill();
+        c.globalAlpha = 0.35;
+        c.stroke();
+        c.globalAlpha = 1;
+      }
     }
     if (ui.trails.checked && step > 0) {
       const t0 = Math.max(0, step - TRAIL);

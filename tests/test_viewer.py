@@ -1,0 +1,190 @@
+"""The viewer without a browser: frames, encoding, safe embedding, the two commands' files."""
+
+from __future__ import annotations
+
+import base64
+import dataclasses
+import json
+import re
+from pathlib import Path
+
+import imageio_ffmpeg
+import numpy as np
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+from PIL import Image
+
+from emoswarm.cli import main
+from emoswarm.viewer import CATEGORIES, frame_steps, from_records, from_simulation
+from emoswarm.viewer.html import encode, page_data, render_html, safe_json
+from emoswarm.viewer.replay import categories
+
+SHORT = ["--set", "steps=60"]
+
+
+def invoke(*args: str):
+    return CliRunner().invoke(main, list(args), catch_exceptions=False)
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("recorded")
+    res = invoke(
+        "run", "paper-a", "-H", "hl,rsii", "-n", "3", "--record", "3",
+        "--set", "steps=300", "--out", str(out), "--no-progress",
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    return out
+
+
+def test_frame_steps_stride_and_last_step():
+    assert frame_steps(10, 3) == [0, 3, 6, 9, 10]
+    assert frame_steps(9, 3) == [0, 3, 6, 9]
+    assert frame_steps(5, 1) == list(range(6))
+    with pytest.raises(Exception, match="--every 0"):
+        frame_steps(5, 0)
+
+
+def test_categories_split_grazing_by_inviting():
+    behaviour = np.array([0, 1, 2, 2, 3], dtype=np.int8)
+    inviting = np.array([False, False, False, True, False])
+    codes = categories(behaviour, inviting)
+    assert [CATEGORIES[c] for c in codes] == list(CATEGORIES)
+
+
+def _decode(enc: dict) -> np.ndarray:
+    raw = np.frombuffer(
+        base64.b64decode(enc["data"]), dtype=np.dtype(enc["dtype"]).newbyteorder("<")
+    )
+    return raw.reshape(enc["shape"]) / enc["scale"]
+
+
+def test_encode_int16_round_trips_within_a_hundredth():
+    rng = np.random.default_rng(3)
+    a = rng.uniform(-300, 300, size=(7, 5))
+    enc = encode(a)
+    assert enc["scale"] == 100
+    np.testing.assert_allclose(_decode(enc), a, atol=0.005 + 1e-12)
+
+
+def test_encode_int16_coarsens_only_when_values_do_not_fit():
+    a = np.array([0.0, 1234.56, -5000.0])
+    enc = encode(a)
+    assert enc["scale"] == 1
+    np.testing.assert_allclose(_decode(enc), np.round(a))
+
+
+def test_safe_json_cannot_close_its_script_block():
+    evil = '</script><script>alert(1)</script><!-- & "'
+    text = safe_json({"label": evil})
+    assert "<" not in text and ">" not in text and "&" not in text
+    assert json.loads(text) == {"label": evil}
+
+
+def test_labels_are_data_not_markup():
+    replay = from_simulation("paper-a", ["hl"], [0], overrides={"steps": 20})[0]
+    evil = '<script>window.__pwned = 1</script><img src=x onerror="window.__pwned = 2">'
+    page = render_html([dataclasses.replace(replay, scenario=evil, heuristic=evil)])
+    # Only the page's own two script elements open and close; the label appears escaped only.
+    assert page.count("<script") == 2 and page.lower().count("</script") == 2
+    assert "<img" not in page
+    assert "&lt;script&gt;" in page  # the <title>, escaped by html.escape
+
+
+def test_recorded_run_equals_the_simulated_run_and_its_table(recorded):
+    table = pd.read_parquet(recorded / "runs.parquet")
+    for name in ("hl", "rsii"):
+        shown = from_records(recorded, [name], [1])[0]
+        fresh = from_simulation("paper-a", [name], [1], seed=0, overrides={"steps": 300})[0]
+        for key, a in shown.record.arrays().items():
+            np.testing.assert_array_equal(a, fresh.record.arrays()[key], err_msg=key)
+        row = table[(table.heuristic == name) & (table.run == 1)].iloc[0]
+        assert shown.removed_pct()[-1] == pytest.approx(row.removed_pct, abs=1e-9)
+        data = page_data([shown])
+        final = _decode(data["panels"][0]["removed_pct"])[-1]
+        assert final == pytest.approx(row.removed_pct, abs=1e-9)
+
+
+def test_paper_run_html_is_under_5_mb():
+    replays = from_simulation("paper-a", ["hl"], [0])
+    assert replays[0].robots == 60 and replays[0].steps == 1500
+    size = len(render_html(replays).encode("utf-8"))
+    assert size < 5_000_000, size
+
+
+def test_animate_gif_has_the_frames_and_they_change(tmp_path):
+    out = tmp_path / "run.gif"
+    res = invoke("animate", "paper-a", "-H", "rsii", "--run", "0", *SHORT,
+                 "--every", "7", "--size", "200", "--fps", "10", "--out", str(out), "--no-progress")  # fmt: skip
+    assert res.exit_code == 0, res.output
+    with Image.open(out) as gif:
+        assert gif.n_frames == len(frame_steps(60, 7)) == 10
+        gif.seek(0)
+        first = np.asarray(gif.convert("RGB"))
+        gif.seek(gif.n_frames - 1)
+        last = np.asarray(gif.convert("RGB"))
+        assert gif.info["duration"] == 100
+    assert first.shape == last.shape and first.shape[1] == 192  # 200 rounded down to 16s
+    assert np.abs(first.astype(int) - last.astype(int)).sum() > 0
+
+
+def test_animate_mp4_has_the_frames_and_they_change(tmp_path):
+    out = tmp_path / "run.mp4"
+    res = invoke("animate", "paper-a", "-H", "hl,rsii", *SHORT, "--every", "4",
+                 "--size", "160", "--out", str(out), "--no-progress")  # fmt: skip
+    assert res.exit_code == 0, res.output
+    reader = imageio_ffmpeg.read_frames(str(out))
+    meta = next(reader)
+    frames = [np.frombuffer(f, dtype=np.uint8) for f in reader]
+    assert meta["size"] == (320, 224)  # two panels side by side
+    assert len(frames) == len(frame_steps(60, 4)) == 16
+    assert np.abs(frames[0].astype(int) - frames[-1].astype(int)).mean() > 0.1
+
+
+def test_animate_from_records(recorded, tmp_path):
+    out = tmp_path / "rec.gif"
+    res = invoke("animate", "--from", str(recorded), "-H", "hl", "--run", "2", "--every", "50",
+                 "--size", "160", "--out", str(out), "--no-progress")  # fmt: skip
+    assert res.exit_code == 0, res.output
+    with Image.open(out) as gif:
+        assert gif.n_frames == 7
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["animate", "paper-a", "--out", "{tmp}/a.avi"], "allowed: .gif, .mp4"),
+        (["view", "paper-a", "--out", "{tmp}/a.txt", "--no-open"], "allowed: .html"),
+        (["view", "--no-open", "--out", "{tmp}/a.html"], "name a SCENARIO"),
+        (["view", "nope", "--no-open", "--out", "{tmp}/a.html"], "scenario 'nope'"),
+        (["view", "paper-a", "-H", "xx", "--no-open", "--out", "{tmp}/a.html"], "xx"),
+        (["view", "paper-a", "--run", "a", "--no-open", "--out", "{tmp}/a.html"], "--run 'a'"),
+        (["view", "paper-a", "--from", "{rec}", "--out", "{tmp}/a.html"], "give one"),
+        (["view", "--from", "{rec}", "--seed", "3", "--out", "{tmp}/a.html"], "--seed"),
+        (
+            ["view", "--from", "{rec}", "--run", "9", "--out", "{tmp}/a.html"],
+            "recorded runs: 0, 1, 2",
+        ),
+        (["view", "--from", "{rec}", "-H", "rs", "--out", "{tmp}/a.html"], "recorded: hl, rsii"),
+        (["view", "--from", "{tmp}", "--out", "{tmp}/a.html"], "no records/"),
+    ],
+)
+def test_bad_input_exits_2_and_writes_nothing(recorded, tmp_path, args, message):
+    args = [a.format(tmp=tmp_path, rec=recorded) for a in args]
+    res = CliRunner().invoke(main, args)
+    assert res.exit_code == 2, res.output
+    assert message in res.output
+    assert not any(p.is_file() for p in tmp_path.iterdir())
+
+
+def test_view_writes_a_self_contained_page(recorded, tmp_path):
+    out = tmp_path / "page.html"
+    res = invoke("view", "--from", str(recorded), "--run", "1", "--no-open", "--out", str(out))
+    assert res.exit_code == 0, res.output
+    page = out.read_text(encoding="utf-8")
+    # No external resource of any kind: no src/href attributes, a CSP that forbids fetches.
+    assert not re.search(r"\s(src|href)\s*=", page)
+    assert "default-src 'none'" in page
+    data = json.loads(re.search(r'id="emoswarm-data">(.*?)</script>', page, re.S).group(1))
+    assert [p["label"] for p in data["panels"]] == ["hl · run 1", "rsii · run 1"]
