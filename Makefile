@@ -20,6 +20,7 @@ reproduce: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/ruff format --check src tests benchmarks
+	@sh scripts/ensure-browser.sh
 	$(BIN)/python -m pytest -q
 
 lint: $(STAMP)
