@@ -1,0 +1,353 @@
+"""Studies of many cells on top of :func:`emoswarm.simulate.simulate_result`, resumable.
+
+A study is a set of (scenario, heuristic) cells, each simulated for the same runs and seed with
+the same overrides. On disk (``DIR``):
+
+- ``DIR/study.toml``: the study's parameters; a folder holding a study with other parameters is
+  refused unless forced (:class:`StudyMismatch`);
+- ``DIR/cells/<scenario>__<heuristic>.npz``: the cell's per-step removal curve summary (mean,
+  standard deviation and 2.5 / 97.5 % quantiles of % removed over runs, after each step);
+- ``DIR/cells/<scenario>__<heuristic>.parquet``: the cell's run table, written last, carrying
+  the cell's parameters in its metadata; a cell whose table exists with the same parameters is
+  finished and is not recomputed;
+- ``DIR/runs.parquet``: all cells' rows, in the study's order.
+
+Every file is written atomically, and a run's row depends only on (configuration, heuristic,
+seed, run index), so a study interrupted anywhere and started again ends identical to one that
+ran straight through.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from importlib.metadata import version
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from emoswarm.config import ConfigError
+from emoswarm.simulate import resolve, simulate_result
+from emoswarm.store import atomic_write, write_table, write_toml
+
+__all__ = [
+    "CellCurve",
+    "Study",
+    "StudyMismatch",
+    "StudyResult",
+    "READINGS",
+    "Reading",
+    "cell_key",
+    "check_study_dir",
+    "run_study",
+    "sensitivity_studies",
+]
+
+#: Runs per kernel call, for the progress bar; results do not depend on it.
+CHUNK = 100
+_META_KEY = b"emoswarm.cell"
+
+
+class StudyMismatch(ConfigError):
+    """The output folder holds a study with other parameters."""
+
+
+def cell_key(scenario: str, heuristic: str) -> str:
+    return f"{scenario}__{heuristic}"
+
+
+@dataclass(frozen=True)
+class Study:
+    """Cells ``scenarios x heuristics``, each ``runs`` runs from ``seed`` with ``overrides``."""
+
+    scenarios: tuple[str, ...] = ("paper-a", "paper-b")
+    heuristics: tuple[str, ...] = ("rs", "rsii", "hl")
+    runs: int = 500
+    seed: int = 0
+    overrides: Mapping[str, Any] = field(default_factory=dict)
+
+    def cells(self) -> list[tuple[str, str]]:
+        return [(s, h) for s in self.scenarios for h in self.heuristics]
+
+    def cell_params(self, scenario: str, heuristic: str) -> dict[str, Any]:
+        """Everything a cell's rows depend on: the resolved configuration and heuristic."""
+        config, h = resolve(scenario, heuristic, dict(self.overrides))
+        return {
+            "runs": int(self.runs),
+            "seed": int(self.seed),
+            "config": config.to_dict(),
+            "heuristic": h.model_dump(mode="json") | {"invite_states": sorted(h.invite_states)},
+        }
+
+    def params(self) -> dict[str, Any]:
+        return {
+            "scenarios": list(self.scenarios),
+            "heuristics": list(self.heuristics),
+            "runs": int(self.runs),
+            "seed": int(self.seed),
+            "overrides": dict(self.overrides),
+        }
+
+
+@dataclass(frozen=True)
+class CellCurve:
+    """% removed after each step over a cell's runs: mean, sd, 2.5 and 97.5 % quantiles."""
+
+    mean: np.ndarray
+    sd: np.ndarray
+    q_low: np.ndarray
+    q_high: np.ndarray
+    runs: int
+
+    @classmethod
+    def from_curves(cls, curves: np.ndarray, prey_total: float) -> CellCurve:
+        pct = 100.0 * np.asarray(curves, dtype=np.float64) / prey_total
+        return cls(
+            mean=pct.mean(axis=0),
+            sd=pct.std(axis=0, ddof=1) if pct.shape[0] > 1 else np.zeros(pct.shape[1]),
+            q_low=np.quantile(pct, 0.025, axis=0),
+            q_high=np.quantile(pct, 0.975, axis=0),
+            runs=int(pct.shape[0]),
+        )
+
+    def save(self, path: Path) -> None:
+        def write(tmp: Path) -> None:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, mean=self.mean, sd=self.sd, q_low=self.q_low,
+                         q_high=self.q_high, runs=np.array(self.runs))  # fmt: skip
+
+        atomic_write(path, write)
+
+    @classmethod
+    def load(cls, path: Path) -> CellCurve:
+        with np.load(path) as d:
+            return cls(d["mean"], d["sd"], d["q_low"], d["q_high"], int(d["runs"]))
+
+
+@dataclass(frozen=True)
+class StudyResult:
+    """A finished study: every run's row and each cell's curve summary."""
+
+    table: pd.DataFrame
+    curves: dict[tuple[str, str], CellCurve]
+    computed: tuple[tuple[str, str], ...]  # the cells computed now (not found finished)
+    out: Path
+
+
+def _canonical(data: Any) -> str:
+    return json.dumps(data, sort_keys=True, default=str)
+
+
+def _stored_cell_params(path: Path) -> dict[str, Any] | None:
+    try:
+        meta = pq.read_schema(path).metadata or {}
+    except (OSError, pa.ArrowInvalid):
+        return None
+    raw = meta.get(_META_KEY)
+    return json.loads(raw) if raw else None
+
+
+def _write_cell(table: pd.DataFrame, params: dict[str, Any], path: Path) -> None:
+    arrow = pa.Table.from_pandas(table, preserve_index=False)
+    meta = dict(arrow.schema.metadata or {})
+    meta[_META_KEY] = _canonical(params).encode()
+    arrow = arrow.replace_schema_metadata(meta)
+    atomic_write(path, lambda tmp: pq.write_table(arrow, tmp))
+
+
+def check_study_dir(study: Study, out: Path, force: bool = False) -> None:
+    """Refuse a folder holding a study with other parameters (unless forced), or a file."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: exists and is not a folder")
+    marker = out / "study.toml"
+    if force or not marker.exists():
+        return
+    import tomllib
+
+    try:
+        stored = tomllib.loads(marker.read_text(encoding="utf-8")).get("study", {})
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise StudyMismatch(f"--out {out}: cannot read {marker} ({exc}); pass --force") from exc
+    want = study.params()
+    diffs = [
+        f"{k} {stored.get(k)!r} (asked {want[k]!r})"
+        for k in want
+        if _canonical(stored.get(k)) != _canonical(want[k])
+    ]
+    if diffs:
+        raise StudyMismatch(
+            f"--out {out}: holds a study with other parameters: {'; '.join(diffs)}. "
+            "Choose another --out, or pass --force to replace it"
+        )
+
+
+def run_study(
+    study: Study,
+    out: Path,
+    force: bool = False,
+    progress: bool = True,
+    threads: int | None = None,
+    on_cell_done: Callable[[str, str], None] | None = None,
+    desc: str = "study",
+) -> StudyResult:
+    """Compute the study's missing cells into ``out`` and return the whole study.
+
+    Finished cells (table present with the same parameters) are read, not recomputed.
+    ``on_cell_done(scenario, heuristic)`` is called after each cell is on disk.
+    """
+    out = Path(out)
+    cells = study.cells()
+    params = {c: study.cell_params(*c) for c in cells}  # validates every cell first
+    check_study_dir(study, out, force)
+    cell_dir = out / "cells"
+    if force and cell_dir.is_dir():
+        wanted = {cell_key(*c) for c in cells}
+        for stale in cell_dir.iterdir():
+            if stale.is_file() and stale.name.split(".")[0] not in wanted:
+                stale.unlink()
+    write_toml({"emoswarm": version("emoswarm"), "study": study.params()}, out / "study.toml")
+
+    def done(c: tuple[str, str]) -> bool:
+        table_path = cell_dir / f"{cell_key(*c)}.parquet"
+        curve_path = cell_dir / f"{cell_key(*c)}.npz"
+        if not (table_path.exists() and curve_path.exists()):
+            return False
+        stored = _stored_cell_params(table_path)
+        return stored is not None and _canonical(stored) == _canonical(params[c])
+
+    todo = [c for c in cells if not done(c)]
+    bar = _progress(progress, total=len(cells) * study.runs,
+                    initial=(len(cells) - len(todo)) * study.runs, desc=desc)  # fmt: skip
+    try:
+        for c in todo:
+            _compute_cell(study, c, params[c], cell_dir, bar, threads)
+            if on_cell_done is not None:
+                on_cell_done(*c)
+    finally:
+        if bar is not None:
+            bar.close()
+    tables, curves = [], {}
+    for c in cells:
+        tables.append(pd.read_parquet(cell_dir / f"{cell_key(*c)}.parquet"))
+        curves[c] = CellCurve.load(cell_dir / f"{cell_key(*c)}.npz")
+    table = pd.concat(tables, ignore_index=True)
+    write_table(table, out / "runs.parquet")
+    return StudyResult(table=table, curves=curves, computed=tuple(todo), out=out)
+
+
+def _progress(enabled: bool, total: int, initial: int, desc: str) -> Any:
+    if not enabled:
+        return None
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, initial=initial, desc=desc, unit="run", dynamic_ncols=True)
+
+
+def _compute_cell(
+    study: Study,
+    cell: tuple[str, str],
+    params: dict[str, Any],
+    cell_dir: Path,
+    bar: Any,
+    threads: int | None,
+) -> None:
+    scenario, heuristic = cell
+    tables, curves = [], []
+    prey_total = 1.0
+    for start in range(0, study.runs, CHUNK):
+        runs = range(start, min(study.runs, start + CHUNK))
+        res = simulate_result(scenario, heuristic, runs, study.seed,
+                              overrides=dict(study.overrides), threads=threads)  # fmt: skip
+        tables.append(res.table)
+        curves.append(res.curves)
+        prey_total = res.config.prey_total
+        if bar is not None:
+            bar.set_postfix_str(cell_key(*cell), refresh=False)
+            bar.update(len(runs))
+    table = pd.concat(tables, ignore_index=True)
+    curve = CellCurve.from_curves(np.concatenate(curves), prey_total)
+    key = cell_key(*cell)
+    curve.save(cell_dir / f"{key}.npz")
+    _write_cell(table, params, cell_dir / f"{key}.parquet")  # last: marks the cell finished
+
+
+@dataclass(frozen=True)
+class Reading:
+    """One alternative reading of an open point of the paper: a name and its overrides."""
+
+    name: str  # a folder name: DIR/sensitivity/<name>
+    option: str  # the open point, as a reader would name it
+    overrides: Mapping[str, Any]
+    why: str  # what this reading means
+
+
+#: The alternative readings of the sensitivity study, one open choice at a time (MODEL.md's
+#: open points; each default is in ``scenarios/paper-a.toml``). "default" is the baseline.
+READINGS: tuple[Reading, ...] = (
+    Reading("default", "(none)", {}, "every open choice at its default"),
+    Reading("signal-commit", "directed.signal_lost", {"directed.signal_lost": "commit"},
+            "a recruit keeps heading for the last inviter's place when the signal stops"),
+    Reading("exhausted-search", "graze.on_exhausted", {"graze.on_exhausted": "search"},
+            "a robot on a patch that ran out goes back to searching"),
+    Reading("share-index", "graze.share", {"graze.share": "index"},
+            "a contested patch serves robots by index, not in a random order"),
+    Reading("company-radius-1", "loneliness.company_radius", {"loneliness.company_radius": 1.0},
+            "company only within 1 (half a patch's width)"),
+    Reading("company-radius-5", "loneliness.company_radius", {"loneliness.company_radius": 5.0},
+            "company within 5 (neighbouring patches count)"),
+    Reading("company-count-2", "loneliness.company_count", {"loneliness.company_count": 2},
+            "company needs two other grazing robots nearby"),
+    Reading("company-count-4", "loneliness.company_count", {"loneliness.company_count": 4},
+            "company needs four other grazing robots nearby"),
+    Reading("hunger-step-0.5", "hunger.step_up/step_down",
+            {"hunger.step_up": 0.5, "hunger.step_down": 0.5}, "H moves by 0.5 a step"),
+    Reading("hunger-step-2", "hunger.step_up/step_down",
+            {"hunger.step_up": 2.0, "hunger.step_down": 2.0}, "H moves by 2 a step"),
+    Reading("loneliness-step-0.5", "loneliness.step_up/step_down",
+            {"loneliness.step_up": 0.5, "loneliness.step_down": 0.5}, "L moves by 0.5 a step"),
+    Reading("loneliness-step-2", "loneliness.step_up/step_down",
+            {"loneliness.step_up": 2.0, "loneliness.step_down": 2.0}, "L moves by 2 a step"),
+    Reading("hunger-initial-1", "hunger.initial", {"hunger.initial": 1.0},
+            "robots start satiated (H = 1)"),
+    Reading("hunger-initial-100", "hunger.initial", {"hunger.initial": 100.0},
+            "robots start hungry (H = 100)"),
+    Reading("loneliness-initial-1", "loneliness.initial", {"loneliness.initial": 1.0},
+            "robots start in company (L = 1)"),
+    Reading("loneliness-initial-100", "loneliness.initial", {"loneliness.initial": 100.0},
+            "robots start lonely (L = 100)"),
+    Reading("release-scatter-2", "release.scatter", {"release.scatter": 2.0},
+            "robots start scattered within 2 of their corner, not exactly at it"),
+    Reading("prey-overlap", "prey.overlap", {"prey.overlap": True},
+            "patches may overlap one another"),
+    Reading("prey-1x2900+62x50", "prey.patches",
+            {"prey.patches": [{"count": 1, "content": 2900.0}, {"count": 62, "content": 50.0}]},
+            "the other composition of 6000: one large patch and 62 small ones"),
+    Reading("boundary-high", "heuristic.boundary", {"heuristic.boundary": "high"},
+            "a value of exactly 50 counts as high, not low"),
+)  # fmt: skip
+
+
+def sensitivity_studies(
+    base: Study, runs: int, readings: Iterable[Reading] = READINGS
+) -> list[tuple[Reading, Study]]:
+    """The base study once per reading, with ``runs`` runs per cell and the reading's overrides
+    on top of the base's."""
+    return [
+        (
+            r,
+            Study(
+                base.scenarios,
+                base.heuristics,
+                runs,
+                base.seed,
+                {**dict(base.overrides), **dict(r.overrides)},
+            ),
+        )  # fmt: skip
+        for r in readings
+    ]

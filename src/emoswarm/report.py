@@ -1,0 +1,481 @@
+"""The reproduction report: statistics, claims, figures and sensitivity, as Markdown and HTML.
+
+:func:`reproduce` runs the study (:mod:`emoswarm.experiment`), reads every number it reports
+back from ``DIR/runs.parquet``, draws the figures (:mod:`emoswarm.plots`) and writes
+``DIR/report.md`` and ``DIR/report.html`` (one self-contained file, figures inline). The report
+is assembled once as a list of blocks (headings, paragraphs, tables, figures), then rendered
+to each format, so the two always say the same.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from importlib.metadata import version
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from emoswarm import plots
+from emoswarm.claims import CLAIMS, ClaimResult, claims_frame, evaluate_claims
+from emoswarm.experiment import (
+    READINGS,
+    Reading,
+    Study,
+    StudyResult,
+    check_study_dir,
+    run_study,
+    sensitivity_studies,
+)
+from emoswarm.simulate import simulate_result
+from emoswarm.stats import cell_statistics, pairwise_tests
+from emoswarm.store import read_table, write_table, write_text
+
+__all__ = ["Report", "reproduce", "render_html", "render_markdown"]
+
+FIGURES = {
+    "release": "Fig. 2: the release configurations, with one sample prey layout to scale",
+    "removed": "Fig. 3: % prey removed in each run, sorted, and its distribution",
+    "nu": "Fig. 4: efficiency nu per run (log axis); runs without invites counted apart",
+    "curve": "Mean % removed against time step, with the 95 % CI of the mean",
+    "cost-income": "nu against % removed, one point per run",
+}
+
+
+@dataclass
+class Report:
+    """Blocks: ("h", level, text), ("p", text), ("table", DataFrame), ("fig", png, caption)."""
+
+    blocks: list[tuple] = field(default_factory=list)
+
+    def h(self, level: int, text: str) -> None:
+        self.blocks.append(("h", level, text))
+
+    def p(self, text: str) -> None:
+        self.blocks.append(("p", text))
+
+    def table(self, frame: pd.DataFrame) -> None:
+        self.blocks.append(("table", frame))
+
+    def fig(self, png: Path, caption: str, base: Path) -> None:
+        self.blocks.append(("fig", Path(png), caption, Path(base)))
+
+
+def _md_cell(v: Any) -> str:
+    return str(v).replace("|", "\\|").replace("\n", " ")
+
+
+def render_markdown(report: Report) -> str:
+    out: list[str] = []
+    for block in report.blocks:
+        kind = block[0]
+        if kind == "h":
+            out.append(f"{'#' * block[1]} {block[2]}")
+        elif kind == "p":
+            out.append(block[1])
+        elif kind == "table":
+            frame: pd.DataFrame = block[1]
+            out.append("| " + " | ".join(_md_cell(c) for c in frame.columns) + " |")
+            out.append("|" + "---|" * len(frame.columns))
+            for row in frame.itertuples(index=False):
+                out.append("| " + " | ".join(_md_cell(v) for v in row) + " |")
+        elif kind == "fig":
+            png, caption, base = block[1], block[2], block[3]
+            out.append(f"![{caption}]({png.relative_to(base).as_posix()})\n\n*{caption}*")
+    return "\n\n".join(out) + "\n"
+
+
+_CSS = """
+body { font-family: system-ui, sans-serif; max-width: 72rem; margin: 2rem auto; padding: 0 1rem;
+       color: #222; line-height: 1.45; }
+table { border-collapse: collapse; margin: 1rem 0; font-size: 0.85rem; }
+th, td { border: 1px solid #ccc; padding: 0.25rem 0.5rem; text-align: left; vertical-align: top; }
+th { background: #f2f2f2; }
+figure { margin: 1.5rem 0; } figure img { max-width: 100%; }
+figcaption { font-style: italic; font-size: 0.9rem; }
+code { background: #f4f4f4; padding: 0 0.2rem; }
+"""
+
+
+def _inline(text: str) -> str:
+    """Escape, then the little Markdown the report uses: `code` and **bold**."""
+    parts = html.escape(text).split("`")
+    text = "".join(f"<code>{p}</code>" if i % 2 else p for i, p in enumerate(parts))
+    parts = text.split("**")
+    return "".join(f"<strong>{p}</strong>" if i % 2 else p for i, p in enumerate(parts))
+
+
+def render_html(report: Report, title: str) -> str:
+    out = [
+        "<!DOCTYPE html>",
+        '<html lang="en"><head><meta charset="utf-8">',
+        f"<title>{html.escape(title)}</title><style>{_CSS}</style></head><body>",
+    ]
+    for block in report.blocks:
+        kind = block[0]
+        if kind == "h":
+            out.append(f"<h{block[1]}>{_inline(block[2])}</h{block[1]}>")
+        elif kind == "p":
+            if block[1].startswith("    "):
+                out.append(f"<pre>{html.escape(block[1])}</pre>")
+            else:
+                out.append(f"<p>{_inline(block[1])}</p>")
+        elif kind == "table":
+            frame: pd.DataFrame = block[1]
+            head = "".join(f"<th>{_inline(str(c))}</th>" for c in frame.columns)
+            rows = [
+                "<tr>" + "".join(f"<td>{_inline(str(v))}</td>" for v in row) + "</tr>"
+                for row in frame.itertuples(index=False)
+            ]
+            out.append(
+                f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(rows)}</tbody></table>"
+            )
+        elif kind == "fig":
+            data = base64.b64encode(block[1].read_bytes()).decode("ascii")
+            cap = _inline(block[2])
+            out.append(
+                f'<figure><img src="data:image/png;base64,{data}" alt="{html.escape(block[2])}">'
+                f"<figcaption>{cap}</figcaption></figure>"
+            )
+    out.append("</body></html>")
+    return "\n".join(out) + "\n"
+
+
+# --------------------------------------------------------------------------- numbers
+
+
+def fmt(v: float, digits: int = 2) -> str:
+    """How the report writes a number (tests format the table's numbers the same way)."""
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "n/a"
+    if math.isinf(v):
+        return "inf"
+    return f"{v:.{digits}f}"
+
+
+def statistics_table(stats: pd.DataFrame) -> pd.DataFrame:
+    rows = []
+    for r in stats.itertuples():
+        rows.append(
+            {
+                "case": r.scenario,
+                "heuristic": r.heuristic,
+                "runs": r.runs,
+                "mean % removed [95% CI]": f"{fmt(r.removed_pct_mean)} "
+                f"[{fmt(r.removed_pct_ci_low)}, {fmt(r.removed_pct_ci_high)}]",
+                "median % removed [95% CI]": f"{fmt(r.removed_pct_median)} "
+                f"[{fmt(r.removed_pct_median_ci_low)}, {fmt(r.removed_pct_median_ci_high)}]",
+                "runs reaching 50 % [95% CI]": f"{r.runs_reaching_50} "
+                f"[{fmt(r.runs_reaching_50_ci_low, 0)}, {fmt(r.runs_reaching_50_ci_high, 0)}]",
+                "median nu [95% CI]": f"{fmt(r.nu_median)} "
+                f"[{fmt(r.nu_median_ci_low)}, {fmt(r.nu_median_ci_high)}]",
+                "mean nu, runs with invites [95% CI]": f"{fmt(r.nu_mean_finite)} "
+                f"[{fmt(r.nu_mean_finite_ci_low)}, {fmt(r.nu_mean_finite_ci_high)}]",
+                "no invites (nu = inf)": r.no_invite_runs,
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def tests_table(tests: pd.DataFrame) -> pd.DataFrame:
+    def p(v: float) -> str:
+        return f"{v:.2e}" if v < 1e-3 else f"{v:.3f}"
+
+    return pd.DataFrame(
+        {
+            "case": tests["scenario"],
+            "metric": tests["metric"],
+            "pair (a vs b)": tests["a"] + " vs " + tests["b"],
+            "runs a, b": tests["n_a"].astype(str) + ", " + tests["n_b"].astype(str),
+            "median a, b": [f"{fmt(x)}, {fmt(y)}" for x, y in zip(tests["median_a"], tests["median_b"], strict=True)],
+            "U": [f"{u:.0f}" for u in tests["u"]],
+            "p (Holm)": [p(v) for v in tests["p_holm"]],
+            "A = P(a > b)": [fmt(v, 3) for v in tests["vargha_delaney_a"]],
+            "rank-biserial r": [fmt(v, 3) for v in tests["rank_biserial"]],
+        }
+    )  # fmt: skip
+
+
+def verdict(r: ClaimResult) -> str:
+    if r.held is None:
+        return "not judged"
+    word = "**held**" if r.held else "**not held**"
+    return f"{word} ({'CI agrees' if r.sure else 'CI straddles the criterion'})"
+
+
+def claims_table(results: Sequence[ClaimResult]) -> pd.DataFrame:
+    return pd.DataFrame(
+        {
+            "claim": [r.id for r in results],
+            "the paper": [r.paper for r in results],
+            "paper's figure": [r.paper_figure for r in results],
+            "holds when (MODEL.md)": [r.criterion for r in results],
+            "ours [95% CI]": [r.ours for r in results],
+            "verdict": [verdict(r) for r in results],
+            "what we see instead": [r.instead or "" for r in results],
+        }
+    )
+
+
+def claims_text(results: Sequence[ClaimResult]) -> str:
+    """The claims as fixed-width text, for the terminal."""
+    lines = [f"{'claim':<6} {'verdict':<10} {'sure':<5} ours [95% CI]"]
+    for r in results:
+        v = "n/a" if r.held is None else ("held" if r.held else "NOT HELD")
+        lines.append(f"{r.id:<6} {v:<10} {'yes' if r.sure else 'no':<5} {r.ours}")
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def sample_layouts(study: Study) -> list[dict[str, Any]]:
+    """Run 0 of each case, recorded for one step: robots at release and the prey layout."""
+    layouts = []
+    for scenario in study.scenarios:
+        res = simulate_result(scenario, "rs", [0], study.seed,
+                              overrides={**dict(study.overrides), "steps": 1}, record=1)  # fmt: skip
+        rec = res.records[0]
+        layouts.append(
+            {
+                "scenario": res.config.name,
+                "field_size": res.config.field.size,
+                "robot_x": rec.x[0],
+                "robot_y": rec.y[0],
+                "prey_x": rec.prey_x,
+                "prey_y": rec.prey_y,
+                "prey_content": rec.prey_left[0],
+                "prey_radius": rec.prey_radius,
+            }
+        )
+    return layouts
+
+
+def draw_figures(
+    study: Study, table: pd.DataFrame, result: StudyResult, fig_dir: Path
+) -> dict[str, Path]:
+    """The five figures as PNG and SVG in ``fig_dir``; returns name -> PNG path."""
+    makers: dict[str, Callable[[], Any]] = {
+        "release": lambda: plots.release_figure(sample_layouts(study)),
+        "removed": lambda: plots.removed_figure(table),
+        "nu": lambda: plots.nu_figure(table),
+        "curve": lambda: plots.curve_figure(result.curves),
+        "cost-income": lambda: plots.cost_income_figure(table),
+    }
+    return {name: plots.save(make(), fig_dir / name)[0] for name, make in makers.items()}
+
+
+# --------------------------------------------------------------------------- the command
+
+
+@dataclass(frozen=True)
+class Reproduction:
+    out: Path
+    table: pd.DataFrame
+    claims: list[ClaimResult]
+    sensitivity: pd.DataFrame | None  # long: reading, option, claim, held, value, ...
+    files: list[Path]
+
+
+def check_outputs(
+    study: Study,
+    out: Path,
+    force: bool,
+    sensitivity_runs: int | None,
+    readings: Sequence[Reading] = READINGS,
+) -> None:
+    """Every refusal before anything is computed or written."""
+    for scenario, heuristic in study.cells():
+        study.cell_params(scenario, heuristic)
+    check_study_dir(study, out, force)
+    if sensitivity_runs is not None:
+        for reading, sub in sensitivity_studies(study, sensitivity_runs, readings):
+            for scenario, heuristic in sub.cells():
+                sub.cell_params(scenario, heuristic)
+            check_study_dir(sub, out / "sensitivity" / reading.name, force)
+
+
+def reproduce(
+    study: Study,
+    out: Path,
+    force: bool = False,
+    progress: bool = True,
+    threads: int | None = None,
+    sensitivity_runs: int | None = None,
+    readings: Sequence[Reading] = READINGS,
+    command: str = "emoswarm reproduce",
+    on_cell_done: Callable[[str, str], None] | None = None,
+) -> Reproduction:
+    """Run (or resume) the study, then write figures, ``report.md`` and ``report.html``."""
+    out = Path(out)
+    check_outputs(study, out, force, sensitivity_runs, readings)
+    result = run_study(study, out, force, progress, threads, on_cell_done, desc="study")
+    table = read_table(out / "runs.parquet")  # every reported number comes from the file
+    stats = cell_statistics(table, seed=study.seed)
+    tests = pairwise_tests(table)
+    claims = evaluate_claims(table, *study.scenarios[:2], seed=study.seed)
+    fig_dir = out / "figures"
+    figures = draw_figures(study, table, result, fig_dir)
+    write_table(stats, out / "statistics.parquet")
+    write_table(tests, out / "tests.parquet")
+    write_table(claims_frame(claims), out / "claims.parquet")
+
+    sens = None
+    sens_figs: dict[str, Path] = {}
+    if sensitivity_runs is not None:
+        sens, sens_figs = run_sensitivity(study, out, sensitivity_runs, readings, force,
+                                          progress, threads)  # fmt: skip
+        write_table(sens, out / "sensitivity.parquet")
+
+    report = build_report(study, out, stats, tests, claims, figures, sens, sens_figs,
+                          sensitivity_runs, readings, command)  # fmt: skip
+    write_text(render_markdown(report), out / "report.md")
+    write_text(
+        render_html(report, "emoswarm: reproduction of Vckay and Ghose"), out / "report.html"
+    )
+    files = [out / "runs.parquet", out / "report.md", out / "report.html", *figures.values()]
+    return Reproduction(out, table, claims, sens, files)
+
+
+def run_sensitivity(
+    study: Study,
+    out: Path,
+    runs: int,
+    readings: Sequence[Reading],
+    force: bool,
+    progress: bool,
+    threads: int | None,
+) -> tuple[pd.DataFrame, dict[str, Path]]:
+    rows, figs = [], {}
+    for reading, sub in sensitivity_studies(study, runs, readings):
+        folder = out / "sensitivity" / reading.name
+        res = run_study(sub, folder, force, progress, threads, desc=reading.name)
+        table = read_table(folder / "runs.parquet")
+        for r in evaluate_claims(table, *sub.scenarios[:2], seed=sub.seed):
+            rows.append(
+                {
+                    "reading": reading.name,
+                    "option": reading.option,
+                    "overrides": ", ".join(f"{k}={v}" for k, v in reading.overrides.items()),
+                    "runs": sub.runs,
+                    "claim": r.id,
+                    "held": r.held,
+                    "sure": r.sure,
+                    "value": r.value,
+                    "ci_low": r.ci_low,
+                    "ci_high": r.ci_high,
+                    "ours": r.ours,
+                }
+            )
+        figs[reading.name] = plots.save(plots.removed_figure(table), folder / "removed")[0]
+        del res
+    frame = pd.DataFrame(rows)
+    grid = frame.assign(
+        label=[_short(c, v) for c, v in zip(frame["claim"], frame["value"], strict=True)]
+    )
+    figs["__grid__"] = plots.save(plots.claims_figure(grid), out / "figures" / "sensitivity")[0]
+    figs["__values__"] = plots.save(plots.sensitivity_figure(frame, CLAIMS),
+                                    out / "figures" / "sensitivity-values")[0]  # fmt: skip
+    return frame, figs
+
+
+def _short(claim: str, value: float) -> str:
+    if claim in ("C1", "C2"):
+        return f"{fmt(value, 0)} %"
+    if claim in ("C3", "C5"):
+        return f"x{fmt(value, 1)}"
+    return f"{value:+.1f} pt" if np.isfinite(value) else "n/a"
+
+
+def sensitivity_table(frame: pd.DataFrame) -> pd.DataFrame:
+    """Reading x claim: held / not, with the figure the criterion is applied to."""
+    rows = []
+    for reading, part in frame.groupby("reading", sort=False):
+        row: dict[str, Any] = {
+            "reading": reading,
+            "overrides": part["overrides"].iloc[0] or "(defaults)",
+        }
+        for r in part.itertuples():
+            word = "n/a" if r.held is None else ("held" if r.held else "NOT")
+            row[r.claim] = f"{word} ({_short(r.claim, r.value)}{'' if r.sure else ', unsure'})"
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def build_report(
+    study: Study,
+    out: Path,
+    stats: pd.DataFrame,
+    tests: pd.DataFrame,
+    claims: list[ClaimResult],
+    figures: Mapping[str, Path],
+    sens: pd.DataFrame | None,
+    sens_figs: Mapping[str, Path],
+    sensitivity_runs: int | None,
+    readings: Sequence[Reading],
+    command: str,
+) -> Report:
+    rep = Report()
+    rep.h(1, "Reproduction of Vckay and Ghose, emotional metaheuristics for foraging")
+    overrides = ", ".join(f"`{k}={v}`" for k, v in study.overrides.items()) or "none"
+    held = sum(1 for c in claims if c.held)
+    rep.p(
+        f"Produced by `{command}` with emoswarm {version('emoswarm')}: cases "
+        f"{', '.join(study.scenarios)} x heuristics {', '.join(study.heuristics)}, "
+        f"**{study.runs} runs per cell**, seed {study.seed}, overrides: {overrides}. "
+        "Every number below is computed from `runs.parquet` in this folder (one row per run)."
+    )
+    rep.p(f"**{held} of {len(claims)} claims hold** on the default reading of the paper.")
+    rep.h(2, "The claims")
+    rep.p(
+        'Each criterion was fixed in MODEL.md ("Claims and their criteria") before the numbers '
+        "were looked at; a claim is judged on the point estimate, and the 95 % CI says whether "
+        "the verdict is sure (the whole interval on the verdict's side) or not. Counts use Wilson "
+        "intervals; ratios and differences percentile bootstrap intervals. With a run count "
+        "other than 500, C1 and C2's counts scale as shares (80 %; 40 %..60 %)."
+    )
+    rep.table(claims_table(claims))
+    rep.h(2, "Figures")
+    for name, caption in FIGURES.items():
+        rep.fig(figures[name], caption, out)
+    rep.h(2, "Per case and heuristic")
+    rep.p(
+        "Means and medians with 95 % percentile-bootstrap CIs (2000 resamples); the count of "
+        "runs reaching 50 % with its Wilson 95 % CI. nu is infinite in a run without any invite "
+        "(always for `rs`): such runs are counted in the last column, kept out of nu's mean, "
+        "and included in its median as infinity."
+    )
+    rep.table(statistics_table(stats))
+    rep.h(2, "Pairwise comparisons")
+    rep.p(
+        "Two-sided Mann-Whitney U tests between the heuristics of each case, Holm-corrected "
+        "within each case and metric; effect sizes: Vargha-Delaney A (the probability that a run "
+        "of a beats a run of b, ties half) and the rank-biserial correlation 2A - 1. For nu only "
+        "runs with at least one invite take part, so `rs` is not compared."
+    )
+    rep.table(tests_table(tests))
+    if sens is not None:
+        rep.h(2, "Sensitivity to the open choices of the paper")
+        rep.p(
+            f"The study again, **{sensitivity_runs} runs per cell** (not {study.runs}), with one "
+            "open choice at a time set to an alternative (the `default` row is the baseline at the "
+            "same run count). Each cell says held or NOT with the figure the criterion is applied "
+            "to (C1, C2: % of runs reaching 50 %; C3, C5: ratio of median nu; C4, C6: points); "
+            "`unsure` means the 95 % CI straddles the criterion."
+        )
+        rep.table(sensitivity_table(sens))
+        rep.table(pd.DataFrame({"reading": [r.name for r in readings],
+                                "open point": [r.option for r in readings],
+                                "what it means": [r.why for r in readings]}))  # fmt: skip
+        rep.fig(sens_figs["__grid__"], "Which readings hold which claims", out)
+        rep.fig(sens_figs["__values__"], "The figure each criterion is applied to, per "
+                "reading, with its 95 % CI; dashed lines are the criterion's thresholds", out)  # fmt: skip
+        for r in readings:
+            if r.name in sens_figs:
+                rep.fig(sens_figs[r.name], f"% removed per run, reading `{r.name}`", out)
+    return rep
