@@ -522,6 +522,14 @@ def _local_cluster(workers: int | None) -> Any:
     )
 
 
+def _dashboard(client: Any) -> str | None:
+    """The dashboard's address, or None when the scheduler serves none."""
+    try:
+        return client.dashboard_link
+    except (KeyError, AttributeError):
+        return None
+
+
 def _connect(scheduler: str) -> Any:
     from distributed import Client
 
@@ -569,11 +577,9 @@ def run_sweep(
         else:
             own_client = False
         try:
-            report.dashboard = client.dashboard_link
+            report.dashboard = _dashboard(client)
             if report.dashboard:
-                note = (
-                    "" if importlib.util.find_spec("bokeh") else " (pip install bokeh to view it)"
-                )
+                note = "" if importlib.util.find_spec("bokeh") else " (it needs bokeh installed)"
                 echo(f"dask dashboard: {report.dashboard}{note}")
             if not resumed:
                 write_plan(plan, out)
