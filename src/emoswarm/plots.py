@@ -165,6 +165,7 @@ def removed_figure(table: pd.DataFrame) -> Figure:
         right.set_xticks(range(1, len(heuristics) + 1),
                          [style(h, i)["label"] for i, h in enumerate(heuristics)])  # fmt: skip
         right.set_ylim(0, 100)
+        right.set_xlabel("heuristic")
         right.set_ylabel("prey removed [% of total]")
         right.set_title("distribution over runs")
     fig.tight_layout()

@@ -1,0 +1,116 @@
+"""Studies: per-cell files, resume after an interruption, refusal of a different study."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from emoswarm import experiment
+from emoswarm.config import ConfigError
+from emoswarm.experiment import READINGS, Study, StudyMismatch, run_study, sensitivity_studies
+
+SMALL = {"steps": 120}
+
+
+def small(**kw) -> Study:
+    args = {"runs": 6, "seed": 3, "overrides": SMALL} | kw
+    return Study(**args)
+
+
+class Interrupt(Exception):
+    pass
+
+
+def test_a_study_writes_every_cell_and_the_concatenation(tmp_path: Path) -> None:
+    res = run_study(small(), tmp_path, progress=False)
+    assert len(res.computed) == 6
+    for s, h in small().cells():
+        assert (tmp_path / "cells" / f"{s}__{h}.parquet").is_file()
+        assert (tmp_path / "cells" / f"{s}__{h}.npz").is_file()
+        curve = res.curves[(s, h)]
+        assert curve.mean.shape == (120,) and curve.runs == 6
+        # the curve ends at the cell's mean % removed
+        cell = res.table[(res.table.scenario == s) & (res.table.heuristic == h)]
+        assert curve.mean[-1] == pytest.approx(cell["removed_pct"].mean(), abs=1e-3)
+    on_disk = pd.read_parquet(tmp_path / "runs.parquet")
+    pd.testing.assert_frame_equal(on_disk, res.table)
+    assert list(on_disk.groupby(["scenario", "heuristic"], sort=False).size()) == [6] * 6
+
+
+def test_interrupted_study_resumes_to_the_same_result(tmp_path: Path) -> None:
+    straight = run_study(small(), tmp_path / "straight", progress=False)
+
+    def stop_after_first(scenario: str, heuristic: str) -> None:
+        raise Interrupt
+
+    with pytest.raises(Interrupt):
+        run_study(small(), tmp_path / "resumed", progress=False, on_cell_done=stop_after_first)
+    assert len(list((tmp_path / "resumed" / "cells").glob("*.parquet"))) == 1
+    assert not (tmp_path / "resumed" / "runs.parquet").exists()
+    again = run_study(small(), tmp_path / "resumed", progress=False)
+    assert len(again.computed) == 5  # the finished cell was not recomputed
+    pd.testing.assert_frame_equal(again.table, straight.table)
+    for key, curve in straight.curves.items():
+        assert (again.curves[key].mean == curve.mean).all()
+        assert (again.curves[key].q_high == curve.q_high).all()
+    third = run_study(small(), tmp_path / "resumed", progress=False)
+    assert third.computed == ()
+
+
+def test_results_do_not_depend_on_the_chunk_size(tmp_path: Path, monkeypatch) -> None:
+    a = run_study(small(heuristics=("hl",)), tmp_path / "a", progress=False)
+    monkeypatch.setattr(experiment, "CHUNK", 4)
+    b = run_study(small(heuristics=("hl",)), tmp_path / "b", progress=False)
+    pd.testing.assert_frame_equal(a.table, b.table)
+
+
+def test_a_folder_with_another_study_is_refused_unless_forced(tmp_path: Path) -> None:
+    run_study(small(heuristics=("rs",)), tmp_path, progress=False)
+    before = sorted(p.name for p in (tmp_path / "cells").iterdir())
+    with pytest.raises(StudyMismatch, match="runs 6 .asked 7."):
+        run_study(small(heuristics=("rs",), runs=7), tmp_path, progress=False)
+    assert sorted(p.name for p in (tmp_path / "cells").iterdir()) == before
+    res = run_study(small(heuristics=("rs",), runs=7), tmp_path, force=True, progress=False)
+    assert len(res.computed) == 2 and len(res.table) == 14
+
+
+def test_a_cell_with_changed_parameters_is_recomputed(tmp_path: Path) -> None:
+    run_study(small(heuristics=("hl",)), tmp_path, progress=False)
+    with pytest.raises(StudyMismatch):
+        run_study(small(heuristics=("hl",), overrides={"steps": 100}), tmp_path, progress=False)
+    res = run_study(small(heuristics=("hl",), overrides={"steps": 100}), tmp_path, force=True,
+                    progress=False)  # fmt: skip
+    assert len(res.computed) == 2
+    assert res.curves[("paper-a", "hl")].mean.shape == (100,)
+
+
+def test_bad_overrides_are_refused_before_anything_is_written(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="no_such_key"):
+        run_study(small(overrides={"no_such_key": 1}), tmp_path / "x", progress=False)
+    assert not (tmp_path / "x").exists()
+
+
+def test_every_sensitivity_reading_is_a_valid_alternative() -> None:
+    base = small()
+    studies = sensitivity_studies(base, runs=4)
+    assert [r.name for r, _ in studies] == [r.name for r in READINGS]
+    assert len({r.name for r in READINGS}) == len(READINGS)
+    default = base.cell_params("paper-a", "hl")
+    for reading, study in studies:
+        assert study.runs == 4 and study.overrides["steps"] == 120
+        params = study.cell_params("paper-a", "hl")  # validates the reading
+        if reading.name == "default":
+            assert params["config"] == default["config"]
+        else:  # the reading changes what it says it changes
+            assert (params["config"], params["heuristic"]) != (
+                default["config"],
+                default["heuristic"],
+            ), reading.name
+    options = {r.option for r in READINGS}
+    for needed in ("directed.signal_lost", "graze.on_exhausted", "loneliness.company_radius",
+                   "loneliness.company_count", "hunger.step_up/step_down",
+                   "loneliness.step_up/step_down", "hunger.initial", "loneliness.initial",
+                   "release.scatter", "prey.overlap"):  # fmt: skip
+        assert needed in options

@@ -1,0 +1,126 @@
+"""``emoswarm reproduce`` end to end on a small study: every file, numbers from the Parquet
+table, a self-contained HTML page, refusals with exit status 2, and the sensitivity table."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+
+from emoswarm.claims import evaluate_claims
+from emoswarm.cli import main
+from emoswarm.experiment import READINGS, Study
+from emoswarm.report import Report, fmt, render_html, render_markdown, reproduce
+from emoswarm.stats import cell_statistics
+
+ARGS = ["reproduce", "--runs", "20", "--set", "steps=200", "--seed", "5", "--no-progress"]
+FIGURES = ("release", "removed", "nu", "curve", "cost-income")
+
+
+@pytest.fixture(scope="module")
+def study_dir(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("repro") / "paper"
+    result = CliRunner().invoke(main, [*ARGS, "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "C1" in result.output and "wrote" in result.output
+    return out
+
+
+def test_every_file_is_written(study_dir: Path) -> None:
+    for name in ("runs.parquet", "report.md", "report.html", "study.toml",
+                 "statistics.parquet", "tests.parquet", "claims.parquet"):  # fmt: skip
+        assert (study_dir / name).is_file(), name
+    for fig in FIGURES:
+        for ext in ("png", "svg"):
+            assert (study_dir / "figures" / f"{fig}.{ext}").stat().st_size > 1000
+    assert len(list((study_dir / "cells").glob("*.parquet"))) == 6
+    table = pd.read_parquet(study_dir / "runs.parquet")
+    assert len(table) == 120 and set(table["heuristic"]) == {"rs", "rsii", "hl"}
+
+
+def test_report_numbers_are_those_of_the_parquet_table(study_dir: Path) -> None:
+    md = (study_dir / "report.md").read_text()
+    table = pd.read_parquet(study_dir / "runs.parquet")
+    stats = cell_statistics(table, seed=5)
+    rows = {(m.group(1), m.group(2)): m.group(0) for m in
+            re.finditer(r"^\| (paper-[ab]) \| (rs|rsii|hl) \| 20 \|.*$", md, re.M)}  # fmt: skip
+    assert len(rows) == 6
+    for r in stats.itertuples():
+        line = rows[(r.scenario, r.heuristic)]
+        assert f"| {fmt(r.removed_pct_mean)} [{fmt(r.removed_pct_ci_low)}, " in line
+        assert f"| {r.runs_reaching_50} [" in line
+        assert f"| {fmt(r.nu_median)} [" in line
+        assert line.rstrip().endswith(f"| {r.no_invite_runs} |")
+        # and the table agrees with a direct computation from the rows
+        cell = table[(table.scenario == r.scenario) & (table.heuristic == r.heuristic)]
+        assert fmt(cell["removed_pct"].mean()) == fmt(r.removed_pct_mean)
+    for claim in evaluate_claims(table, seed=5):
+        assert claim.ours.replace("|", "\\|") in md
+    held = sum(1 for c in evaluate_claims(table, seed=5) if c.held)
+    assert f"**{held} of 6 claims hold**" in md
+    assert "20 runs per cell" in md
+
+
+def test_html_is_self_contained(study_dir: Path) -> None:
+    page = (study_dir / "report.html").read_text()
+    sources = re.findall(r'src="([^"]*)"', page)
+    assert len(sources) == len(FIGURES)
+    assert all(s.startswith("data:image/png;base64,") for s in sources)
+    assert "<link" not in page and "http" not in page.split("<body>")[1].split("data:")[0]
+    md = (study_dir / "report.md").read_text()
+    for name in FIGURES:
+        assert f"figures/{name}.png" in md
+
+
+def test_rerun_is_resumed_and_a_different_study_refused(study_dir: Path) -> None:
+    before = {p.name: p.stat().st_mtime_ns for p in (study_dir / "cells").iterdir()}
+    again = CliRunner().invoke(main, [*ARGS, "--out", str(study_dir)])
+    assert again.exit_code == 0, again.output
+    assert {p.name: p.stat().st_mtime_ns for p in (study_dir / "cells").iterdir()} == before
+    other = CliRunner().invoke(main, [*ARGS, "--runs", "21", "--out", str(study_dir)])
+    assert other.exit_code == 2
+    assert "other parameters" in other.output and "--force" in other.output
+
+
+def test_bad_input_exits_2_and_writes_nothing(tmp_path: Path) -> None:
+    out = tmp_path / "bad"
+    res = CliRunner().invoke(main, ["reproduce", "--set", "hunger.step_up=-1", "--out", str(out),
+                                    "--no-progress"])  # fmt: skip
+    assert res.exit_code == 2 and "hunger.step_up" in res.output
+    assert not out.exists()
+    (tmp_path / "file").write_text("x")
+    res = CliRunner().invoke(main, ["reproduce", "--out", str(tmp_path / "file"), "--no-progress"])
+    assert res.exit_code == 2 and "not a folder" in res.output
+
+
+def test_sensitivity_table_has_a_row_per_reading(tmp_path: Path) -> None:
+    readings = (READINGS[0], next(r for r in READINGS if r.name == "signal-commit"))
+    study = Study(runs=6, seed=1, overrides={"steps": 120})
+    res = reproduce(study, tmp_path, progress=False, sensitivity_runs=4, readings=readings)
+    sens = res.sensitivity
+    assert list(dict.fromkeys(sens["reading"])) == ["default", "signal-commit"]
+    assert set(sens["claim"]) == {"C1", "C2", "C3", "C4", "C5", "C6"}
+    assert (sens["runs"] == 4).all()
+    md = (tmp_path / "report.md").read_text()
+    assert "4 runs per cell" in md and "| signal-commit |" in md
+    for r in readings:
+        assert (tmp_path / "sensitivity" / r.name / "runs.parquet").is_file()
+        t = pd.read_parquet(tmp_path / "sensitivity" / r.name / "runs.parquet")
+        verdicts = {c.id: c.held for c in evaluate_claims(t, seed=1)}
+        got = sens[sens["reading"] == r.name].set_index("claim")["held"].to_dict()
+        assert got == verdicts
+    assert (tmp_path / "figures" / "sensitivity.png").is_file()
+    assert (tmp_path / "sensitivity.parquet").is_file()
+
+
+def test_renderers_escape_and_agree() -> None:
+    rep = Report()
+    rep.h(2, "a <b> & `c`")
+    rep.table(pd.DataFrame({"x|y": ["1|2"]}))
+    assert "## a <b> & `c`" in render_markdown(rep)
+    assert "x\\|y" in render_markdown(rep)
+    page = render_html(rep, "t")
+    assert "a &lt;b&gt; &amp; <code>c</code>" in page and "<td>1|2</td>" in page
