@@ -142,6 +142,24 @@ def test_animate_mp4_has_the_frames_and_they_change(tmp_path):
     assert np.abs(frames[0].astype(int) - frames[-1].astype(int)).mean() > 0.1
 
 
+def test_animate_png_is_the_frame_at_a_step(tmp_path):
+    args = ["animate", "paper-a", *SHORT, "--size", "160", "--every", "60", "--no-progress"]
+    assert invoke(*args, "--frame", "0", "--out", str(tmp_path / "a.png")).exit_code == 0
+    assert invoke(*args, "--out", str(tmp_path / "b.png")).exit_code == 0
+    assert invoke(*args, "--out", str(tmp_path / "c.gif")).exit_code == 0
+    with Image.open(tmp_path / "c.gif") as gif:
+        gif.seek(gif.n_frames - 1)
+        gif_last = np.asarray(gif.convert("RGB")).astype(int)
+    first = np.asarray(Image.open(tmp_path / "a.png").convert("RGB")).astype(int)
+    last = np.asarray(Image.open(tmp_path / "b.png").convert("RGB")).astype(int)
+    assert np.abs(first - last).sum() > 0
+    # The GIF's last frame is the PNG's, up to the GIF's 255-colour palette.
+    assert np.abs(gif_last - last).mean() < 2.0
+    res = CliRunner().invoke(main, [*args, "--frame", "61", "--out", str(tmp_path / "d.png")])
+    assert res.exit_code == 2 and "--frame 61: must be a step in 0..60" in res.output
+    assert not (tmp_path / "d.png").exists()
+
+
 def test_animate_from_records(recorded, tmp_path):
     out = tmp_path / "rec.gif"
     res = invoke("animate", "--from", str(recorded), "-H", "hl", "--run", "2", "--every", "50",
@@ -154,7 +172,7 @@ def test_animate_from_records(recorded, tmp_path):
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["animate", "paper-a", "--out", "{tmp}/a.avi"], "allowed: .gif, .mp4"),
+        (["animate", "paper-a", "--out", "{tmp}/a.avi"], "allowed: .gif, .mp4, .png"),
         (["view", "paper-a", "--out", "{tmp}/a.txt", "--no-open"], "allowed: .html"),
         (["view", "--no-open", "--out", "{tmp}/a.html"], "name a SCENARIO"),
         (["view", "nope", "--no-open", "--out", "{tmp}/a.html"], "scenario 'nope'"),

@@ -100,7 +100,8 @@ def _default_name(replays: list[Replay], suffix: str) -> Path:
     "-o",
     type=click.Path(path_type=Path, dir_okay=False),
     required=True,
-    help="The animation file: .gif (Pillow) or .mp4 (bundled ffmpeg); replaced if it exists.",
+    help="The animation file: .gif (Pillow) or .mp4 (bundled ffmpeg), or .png for one frame "
+    "(--frame); replaced if it exists.",
 )
 @click.option(
     "--fps",
@@ -123,6 +124,12 @@ def _default_name(replays: list[Replay], suffix: str) -> Path:
     show_default=True,
     help="Pixels of one run's panel (width = panels x size).",
 )
+@click.option(
+    "--frame",
+    type=click.IntRange(0),
+    default=None,
+    help="With a .png --out: the step drawn [last].",
+)
 @click.option("--progress/--no-progress", default=True, help="Show a progress bar.")
 def animate(
     scenario: str | None,
@@ -135,6 +142,7 @@ def animate(
     fps: float,
     every: int,
     size: int,
+    frame: int | None,
     progress: bool,
 ) -> None:
     """Render a run of SCENARIO (or a recorded run, --from DIR) as a GIF or MP4."""
@@ -143,7 +151,7 @@ def animate(
 
     check_animation_path(out)
     replays = _replays(scenario, heuristic, seed, run, sets, from_dir)
-    frames = render(replays, out, fps=fps, every=every, size=size, progress=progress)
+    frames = render(replays, out, fps=fps, every=every, size=size, progress=progress, frame=frame)
     click.echo(f"wrote {out} ({frames} frames, {out.stat().st_size / 1e6:.2f} MB)")
 
 

@@ -27,10 +27,11 @@ from emoswarm.viewer.style import INVITE_COLOUR, PREY_COLOUR, palette
 
 __all__ = ["FORMATS", "Scene", "animate", "extent", "frame_steps", "render_png"]
 
-FORMATS = (".gif", ".mp4")
+FORMATS = (".gif", ".mp4", ".png")  # .png: one frame, e.g. for a document
 DPI = 100
 LEGEND_PX = 56  # height of the legend strip below the panels
 MAX_COLUMNS = 3
+MIN_PREY_PT = 4.0  # radius in points of a full patch's disc at the least
 
 
 def frame_steps(steps: int, every: int) -> list[int]:
@@ -74,7 +75,7 @@ class Scene:
         self.figure = Figure(figsize=(width / DPI, height / DPI), dpi=DPI, facecolor="white")
         self.canvas = FigureCanvasAgg(self.figure)
         x0, x1, y0, y1 = extent(self.replays)
-        pad_top, pad = 30, 6  # pixels for the panel's title, and around it
+        pad_top, pad = 40, 6  # pixels for the panel's two title lines, and around it
         side = size - pad_top - pad
         pt_per_unit = side / (x1 - x0) * 72.0 / DPI
         colours = np.array(palette())
@@ -114,13 +115,13 @@ class Scene:
             )
             dot = max(3.0, side / 90.0)
             robots = ax.scatter(rec.x[0], rec.y[0], s=dot**2, lw=0.3, ec="white", zorder=3)
-            ax.set_title(rp.label, fontsize=11, loc="left", pad=4)
+            ax.set_title(rp.label, fontsize=11, loc="left", pad=16)
             status = ax.text(
-                0.99,
+                0.0,
                 1.01,
                 "",
                 transform=ax.transAxes,
-                ha="right",
+                ha="left",
                 va="bottom",
                 fontsize=9,
                 family="monospace",
@@ -133,7 +134,9 @@ class Scene:
                     "status": status,
                     "codes": rp.categories(),
                     "removed": rp.removed_pct(),
-                    "prey_scale": (2 * radius * pt_per_unit) ** 2 / full,
+                    # Area proportional to the prey left; the fullest patch fills its outline,
+                    # or a disc of MIN_PREY_PT radius where the outline is too small to see.
+                    "prey_scale": (2 * max(radius * pt_per_unit, MIN_PREY_PT)) ** 2 / full,
                 }
             )
         self.colours = colours
@@ -223,12 +226,22 @@ def animate(
     every: int = 5,
     size: int = 480,
     progress: bool = True,
+    frame: int | None = None,
 ) -> int:
-    """Write the runs as a GIF or MP4 (chosen by ``out``'s extension); return the frame count."""
+    """Write the runs as a GIF or MP4 (chosen by ``out``'s extension); return the frame count.
+
+    A ``.png`` is the single frame at step ``frame`` (default: the last step).
+    """
     suffix = check_animation_path(out)
     if not fps > 0:
         raise ConfigError(f"--fps {fps}: must be > 0 frames per second")
-    steps = frame_steps(min(p.steps for p in replays), every)
+    last = min(p.steps for p in replays)
+    if frame is not None and not 0 <= frame <= last:
+        raise ConfigError(f"--frame {frame}: must be a step in 0..{last}")
+    if suffix == ".png":
+        render_png(replays, last if frame is None else frame, out, size)
+        return 1
+    steps = frame_steps(last, every)
     scene = Scene(replays, size)
     desc = f"rendering {Path(out).name}"
     try:

@@ -11,6 +11,7 @@
   const PICK_PX = 10; // a click within this many CSS pixels of a robot selects it
   const FIELD_PX = DATA.panels.length > 1 ? 440 : 560;
   const CHART_H = 150;
+  const MIN_PREY_PX = 6;
 
   // Typed arrays arrive base64-encoded, little-endian, quantised as value * scale.
   function decode(enc) {
@@ -205,7 +206,10 @@
         c.globalAlpha = 0.75;
         c.fillStyle = DATA.prey_colour;
         c.beginPath();
-        c.arc(px, py, m.prey_radius * unit * Math.sqrt(left / m.prey_full), 0, 2 * Math.PI);
+        // Area proportional to the prey left; the fullest patch fills its outline, or a
+        // disc of MIN_PREY_PX radius where the outline is too small to see.
+        const full = Math.max(m.prey_radius * unit, MIN_PREY_PX);
+        c.arc(px, py, full * Math.sqrt(left / m.prey_full), 0, 2 * Math.PI);
         c.fill();
         c.globalAlpha = 1;
       }
