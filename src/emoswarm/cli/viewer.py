@@ -184,8 +184,8 @@ def view(
     out = out or _default_name(replays, ".html")
     size = write_html(replays, out)
     click.echo(f"wrote {out} ({size / 1e6:.2f} MB)")
-    if open_:
-        webbrowser.open(out.resolve().as_uri())
+    if open_ and not webbrowser.open(out.resolve().as_uri()):
+        click.echo(f"no browser could be started here; open {out} in one", err=True)
 
 
 COMMANDS = (animate, view)
