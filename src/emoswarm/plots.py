@@ -28,6 +28,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import Circle, Rectangle  # noqa: E402
+from matplotlib.ticker import NullFormatter  # noqa: E402
 from scipy import stats  # noqa: E402
 
 from emoswarm.stats import HALF  # noqa: E402
@@ -212,6 +213,7 @@ def curve_figure(curves: Mapping[tuple[str, str], object], confidence: float = 0
     heuristics = list(dict.fromkeys(h for _, h in curves))
     fig, axes = plt.subplots(1, len(scenarios), figsize=(5.8 * len(scenarios), 4.2),
                              squeeze=False, sharey=True)  # fmt: skip
+    top = 0.0
     for ax, scenario in zip(axes[0], scenarios, strict=True):
         for i, h in enumerate(heuristics):
             c = curves.get((scenario, h))
@@ -224,12 +226,13 @@ def curve_figure(curves: Mapping[tuple[str, str], object], confidence: float = 0
                     label=f"{st['label']} (mean of {c.runs} runs)")  # fmt: skip
             ax.fill_between(steps, c.mean - half, c.mean + half, color=st["color"], alpha=0.25,
                             lw=0)  # fmt: skip
+            top = max(top, float(np.max(c.mean + half)) if c.mean.size else 0.0)
         ax.set_xlabel("time step")
         ax.set_ylabel("prey removed [% of total]")
         ax.set_title(f"{case_label(scenario)}: mean % removed, 95 % CI band")
         ax.legend(fontsize=8, loc="upper left")
-        ax.set_ylim(0, None)
         ax.grid(True, alpha=0.3)
+    axes[0][0].set_ylim(0, max(top * 1.08, 1.0))  # shared by all panels
     fig.tight_layout()
     return fig
 
@@ -323,14 +326,16 @@ def sensitivity_figure(frame: pd.DataFrame, claims: Sequence) -> Figure:
         ):
             mask = mask.astype(bool) & np.isfinite(v)
             if mask.any():
-                err = np.vstack([np.clip(v - lo, 0, None), np.clip(hi - v, 0, None)])[:, mask]
-                err = np.where(np.isfinite(err), err, 0.0)
+                with np.errstate(invalid="ignore"):  # an infinite CI end has no finite bar
+                    err = np.vstack([np.clip(v - lo, 0, None), np.clip(hi - v, 0, None)])
+                err = np.where(np.isfinite(err), err, 0.0)[:, mask]
                 ax.errorbar(v[mask], y[mask], xerr=err, fmt=marker, color=colour, ms=5,
                             capsize=2, lw=1, label=label)  # fmt: skip
         for b in claim.bounds:
             ax.axvline(b, color="0.3", linestyle="--", lw=0.9)
         if log:
             ax.set_xscale("log")
+            ax.xaxis.set_minor_formatter(NullFormatter())  # decades only, no crowded labels
         ax.set_title(claim.id, fontsize=10)
         ax.set_xlabel(claim.unit, fontsize=7)
         ax.grid(True, axis="x", alpha=0.3)

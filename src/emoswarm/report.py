@@ -385,6 +385,8 @@ def run_sensitivity(
 
 
 def _short(claim: str, value: float) -> str:
+    if value is None or math.isnan(value):
+        return "n/a"
     if claim in ("C1", "C2"):
         return f"{fmt(value, 0)} %"
     if claim in ("C3", "C5"):
@@ -405,6 +407,27 @@ def sensitivity_table(frame: pd.DataFrame) -> pd.DataFrame:
             row[r.claim] = f"{word} ({_short(r.claim, r.value)}{'' if r.sure else ', unsure'})"
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+def sensitivity_summary(frame: pd.DataFrame) -> str:
+    """Per claim, the readings under which it holds (computed, not written by hand)."""
+    parts = []
+    for claim, part in frame.groupby("claim", sort=False):
+        flags = [h is not None and not pd.isna(h) and bool(h) for h in part["held"]]
+        held = [str(r) for r, f in zip(part["reading"], flags, strict=True) if f]
+        not_held = [str(r) for r, f in zip(part["reading"], flags, strict=True) if not f]
+        total = len(part)
+        if not held:
+            parts.append(f"**{claim}** holds in no reading")
+        elif not not_held:
+            parts.append(f"**{claim}** holds in every reading")
+        elif len(held) <= len(not_held):
+            parts.append(f"**{claim}** holds in {len(held)} of {total}: {', '.join(held)}")
+        else:
+            parts.append(
+                f"**{claim}** holds in {len(held)} of {total}, all but {', '.join(not_held)}"
+            )
+    return "; ".join(parts) + "."
 
 
 def build_report(
@@ -469,6 +492,7 @@ def build_report(
             "`unsure` means the 95 % CI straddles the criterion."
         )
         rep.table(sensitivity_table(sens))
+        rep.p(sensitivity_summary(sens))
         rep.table(pd.DataFrame({"reading": [r.name for r in readings],
                                 "open point": [r.option for r in readings],
                                 "what it means": [r.why for r in readings]}))  # fmt: skip

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import shlex
-import sys
 from pathlib import Path
 
 import click
@@ -56,7 +55,12 @@ def reproduce(
     from emoswarm.report import reproduce as run_reproduction
 
     study = Study(runs=runs, seed=seed, overrides=parse_sets(sets))
-    command = "emoswarm reproduce " + shlex.join(sys.argv[2:]) if len(sys.argv) > 2 else ""
+    words = ["emoswarm", "reproduce", "--runs", str(runs), "--seed", str(seed), "--out", str(out)]
+    for item in sets:
+        words += ["--set", item]
+    if sensitivity:
+        words += ["--sensitivity", "--sensitivity-runs", str(sensitivity_runs)]
+    command = shlex.join(words)
     result = run_reproduction(
         study,
         out,
@@ -64,7 +68,7 @@ def reproduce(
         progress=progress,
         threads=threads,
         sensitivity_runs=sensitivity_runs if sensitivity else None,
-        command=command.strip() or "emoswarm reproduce",
+        command=command,
     )
     click.echo(claims_text(result.claims))
     if result.sensitivity is not None:
