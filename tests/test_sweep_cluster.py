@@ -140,7 +140,8 @@ def test_cluster_sweep_equals_in_process_sweep(cluster, sweep_file, reference, t
     address, _, client = cluster
     out = tmp_path / "cluster"
     log = tmp_path / "client.log"
-    proc = start_sweep(sweep_file, out, address, log)
+    scheduler_file = tmp_path / "scheduler.json"  # --scheduler takes the file as well
+    proc = start_sweep(sweep_file, out, str(scheduler_file), log)
     try:
         assert proc.wait(timeout=180) == 0, log.read_text()
     finally:

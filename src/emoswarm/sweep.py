@@ -534,6 +534,8 @@ def _connect(scheduler: str) -> Any:
     from distributed import Client
 
     try:
+        if scheduler.endswith(".json") and Path(scheduler).is_file():
+            return Client(scheduler_file=scheduler, timeout=CONNECT_TIMEOUT)
         return Client(scheduler, timeout=CONNECT_TIMEOUT)
     except (OSError, TimeoutError, ValueError) as exc:
         raise ConfigError(f"--scheduler {scheduler}: cannot connect ({exc})") from None

@@ -47,7 +47,8 @@ def _short(value: object) -> str:
     "--scheduler",
     metavar="ADDRESS",
     default=None,
-    help="Address of a running Dask scheduler (tcp://HOST:PORT); default: a LocalCluster.",
+    help="A running Dask scheduler: tcp://HOST:PORT, or the JSON file of `dask scheduler "
+    "--scheduler-file`; default: a LocalCluster started here.",
 )
 @click.option(
     "--workers",
