@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 
 from conftest import small_configs
 from emoswarm.engine import make_params
-from emoswarm.engine.kernel import initial_state, step
+from emoswarm.engine.kernel import SCRATCH, initial_state, step
 from emoswarm.engine.rng import run_key
 from emoswarm.heuristics import BUILTIN, STATES, Heuristic
 from reference import copy_state, reference_step
@@ -28,7 +28,7 @@ heuristics = st.one_of(
 
 def assert_same(kernel_state, ref_state, t):
     for name, a, b in zip(kernel_state._fields, kernel_state, ref_state, strict=True):
-        if name in ("demand",):  # scratch space, not state
+        if name in SCRATCH:  # scratch space of a step, not state
             continue
         if name == "inviters":
             n = int(ref_state.tally[0])

@@ -6,6 +6,7 @@ of (configuration, heuristic, seed, run index): batches, thread counts and order
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 
@@ -14,6 +15,7 @@ import numpy as np
 
 from emoswarm.config import Config, ConfigError
 from emoswarm.engine import kernel
+from emoswarm.engine.grid import cells_per_axis
 from emoswarm.engine.kernel import BEHAVIOURS, Params, State
 from emoswarm.heuristics import Heuristic
 
@@ -31,6 +33,10 @@ __all__ = [
 # Patches are placed by rejection; refuse layouts denser than this share of the field, where
 # rejection sampling becomes slow or impossible (random close packing of discs is ~0.55).
 MAX_PATCH_COVER = 0.35
+# From this many robots per run on, a batch of few runs is parallel over robots, not runs.
+SWARM_ROBOTS = 5_000
+# Cells per axis of any grid, at most (the CSR index of a grid holds cells**2 + 1 int32).
+MAX_CELLS = 2048
 
 
 def make_params(config: Config, heuristic: Heuristic) -> Params:
@@ -40,6 +46,11 @@ def make_params(config: Config, heuristic: Heuristic) -> Params:
         [np.full(g.count, float(g.content)) for g in config.prey.patches]
     ).astype(np.float64)
     pts = np.asarray(config.release.points, dtype=np.float64).reshape(-1, 2)
+    size = float(config.field.size)
+    radius = float(config.prey.radius)
+    # Grids: about one cell per robot at most for the inviters, a few cells per patch for
+    # the patches; each cell at least as wide as the distance its queries reach.
+    per_patch = math.ceil(math.sqrt(content.size))
     return Params(
         steps=int(config.steps),
         robots=int(config.robots.count),
@@ -70,6 +81,14 @@ def make_params(config: Config, heuristic: Heuristic) -> Params:
         loneliness_threshold=float(heuristic.loneliness_threshold),
         boundary_high=heuristic.boundary == "high",
         invite_mask=int(heuristic.mask),
+        invite_cells=cells_per_axis(
+            size, float(config.invite.range), min(MAX_CELLS, math.isqrt(config.robots.count) + 1)
+        ),
+        patch_cells=max(1, min(MAX_CELLS, 2 * per_patch)),
+        near_cells=cells_per_axis(
+            size, float(config.loneliness.company_radius) + 2.0 * radius, per_patch
+        ),
+        place_cells=cells_per_axis(size, 2.0 * radius, per_patch),
     )
 
 
@@ -177,7 +196,14 @@ def run_batch(
     if threads is not None:
         numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
     try:
-        tallies = kernel.simulate_runs(p, int(seed), idx, curves)
+        if p.robots >= SWARM_ROBOTS and idx.size < numba.get_num_threads():
+            # A few big swarms: split each swarm's robots over the threads instead.
+            chunks = 8 * numba.get_num_threads()
+            tallies = np.empty((idx.size, 5))
+            for q, r in enumerate(idx):
+                tallies[q] = kernel.simulate_swarm(p, int(seed), int(r), curves[q], chunks)
+        else:
+            tallies = kernel.simulate_runs(p, int(seed), idx, curves)
     finally:
         numba.set_num_threads(previous)
     records = tuple(_record(p, int(seed), int(r)) for r in idx[: max(0, record)])

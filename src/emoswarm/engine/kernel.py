@@ -15,6 +15,13 @@ A step is, in this order (MODEL.md, "Timing"):
 
 All state lives in the arrays of a :class:`State`; parameters in a :class:`Params`. The stages
 know nothing of files, plots or the command line.
+
+Every neighbour query goes through a uniform grid (``grid.py``), so that a step costs O(robots +
+patches): the inviters of the previous step are binned into cells at least one invite range
+wide; each cell lists the patches whose disc can reach it (detection scans one list); the
+grazing robots are sorted by patch (contested patches and company look only at the robots of a
+patch and of the patches near it). Ties between equally near inviters or patches go to the
+lowest index, as a full scan in index order with a strict ``<`` would.
 """
 
 from __future__ import annotations
@@ -24,6 +31,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange, uint64
 
+from emoswarm.engine.grid import bin_discs, bin_points, cell_of, neighbour_lists
 from emoswarm.engine.rng import (
     INIT_STEP,
     STREAM_HEADING,
@@ -88,6 +96,10 @@ class Params(NamedTuple):
     loneliness_threshold: float
     boundary_high: bool  # a value equal to the threshold counts as high
     invite_mask: int  # bit 2 * hunger_high + loneliness_high set: invite in that state
+    invite_cells: int  # cells per axis of the inviters' grid (edge >= invite_range)
+    patch_cells: int  # cells per axis of the patches' grid (detection)
+    near_cells: int  # cells per axis of the grid finding patches near each other (company)
+    place_cells: int  # cells per axis of the grid checking overlap when placing patches
 
 
 class State(NamedTuple):
@@ -110,6 +122,28 @@ class State(NamedTuple):
     prey_left: np.ndarray  # float64[patches], content left
     demand: np.ndarray  # float64[patches], scratch: what settled robots ask of each patch
     tally: np.ndarray  # float64[5], see T_*
+    # Indices of the run's patches, fixed once they are placed:
+    patch_cell_start: np.ndarray  # int32[patch_cells**2 + 1]: CSR, patches that reach a cell
+    patch_cell_items: np.ndarray  # int32[...]
+    near_start: np.ndarray  # int32[patches + 1]: CSR, patches whose robots can keep company
+    near_items: np.ndarray  # int32[...]
+    # Scratch rebuilt in every step (see SCRATCH):
+    invite_start: np.ndarray  # int32[invite_cells**2 + 1]: CSR, last step's inviters by cell
+    invite_items: np.ndarray  # int32[robots]
+    invite_reps: np.ndarray  # int32[robots]: inviters, one per position
+    graze_start: np.ndarray  # int32[patches + 1]: CSR, grazing robots by patch, index order
+    graze_items: np.ndarray  # int32[robots]
+
+
+#: Fields of State that are scratch space of a step, not state.
+SCRATCH = (
+    "demand",
+    "invite_start",
+    "invite_items",
+    "invite_reps",
+    "graze_start",
+    "graze_items",
+)
 
 
 # --------------------------------------------------------------------------- initial state
@@ -117,6 +151,7 @@ class State(NamedTuple):
 
 @njit(cache=True)
 def new_state(p: Params) -> State:
+    """A run's arrays before prey and robots are placed (the patch indices still empty)."""
     n = p.robots
     k = p.patch_content.shape[0]
     return State(
@@ -137,6 +172,15 @@ def new_state(p: Params) -> State:
         p.patch_content.copy(),
         np.zeros(k),
         np.zeros(5),
+        np.zeros(1, np.int32),
+        np.zeros(0, np.int32),
+        np.zeros(1, np.int32),
+        np.zeros(0, np.int32),
+        np.zeros(p.invite_cells * p.invite_cells + 1, np.int32),
+        np.zeros(n, np.int32),
+        np.zeros(n, np.int32),
+        np.zeros(k + 1, np.int32),
+        np.zeros(n, np.int32),
     )
 
 
@@ -144,30 +188,55 @@ def new_state(p: Params) -> State:
 def place_prey(p: Params, s: State, key: uint64) -> None:
     """Patch centres uniform in the field (or in the part where a whole patch fits).
 
-    Without overlap, a centre closer than two radii to an earlier one is drawn again.
+    Without overlap, a centre closer than two radii to an earlier one is drawn again (the
+    earlier centres are kept in a grid of cells at least two radii wide, as linked lists).
     """
     r = p.patch_radius
     lo = r if p.patch_inside else 0.0
     span = p.field_size - 2.0 * lo
+    nc = p.place_cells
+    scale = nc / p.field_size
+    head = np.full(nc * nc, -1, np.int32)
+    after = np.full(s.prey_x.shape[0], -1, np.int32)
     for j in range(s.prey_x.shape[0]):
         for attempt in range(MAX_PLACEMENT_ATTEMPTS):
             step = INIT_STEP + uint64(attempt)
             px = lo + span * uniform(key, step, j, STREAM_PREY_X)
             py = lo + span * uniform(key, step, j, STREAM_PREY_Y)
-            ok = True
-            if not p.patch_overlap:
-                for i in range(j):
-                    dx = px - s.prey_x[i]
-                    dy = py - s.prey_y[i]
-                    if dx * dx + dy * dy < 4.0 * r * r:
-                        ok = False
-                        break
-            if ok:
+            if p.patch_overlap or not _overlaps(px, py, 4.0 * r * r, s, head, after, nc, scale):
                 break
         # The caller checks beforehand that the patches fit (engine.check_fits); past the
         # attempts the last draw is kept rather than looping forever.
         s.prey_x[j] = px
         s.prey_y[j] = py
+        c = cell_of(py, scale, nc) * nc + cell_of(px, scale, nc)
+        after[j] = head[c]
+        head[c] = j
+
+
+@njit(cache=True)
+def _overlaps(
+    px: float,
+    py: float,
+    d2_min: float,
+    s: State,
+    head: np.ndarray,
+    after: np.ndarray,
+    nc: int,
+    scale: float,
+) -> bool:
+    cx = cell_of(px, scale, nc)
+    cy = cell_of(py, scale, nc)
+    for gy in range(max(0, cy - 1), min(nc, cy + 2)):
+        for gx in range(max(0, cx - 1), min(nc, cx + 2)):
+            i = head[gy * nc + gx]
+            while i >= 0:
+                dx = px - s.prey_x[i]
+                dy = py - s.prey_y[i]
+                if dx * dx + dy * dy < d2_min:
+                    return True
+                i = after[i]
+    return False
 
 
 @njit(cache=True)
@@ -193,162 +262,330 @@ def initial_state(p: Params, key: uint64) -> State:
     s = new_state(p)
     place_prey(p, s, key)
     release(p, s, key)
-    return s
+    cell_start, cell_items = bin_discs(
+        s.prey_x, s.prey_y, p.patch_radius, p.patch_cells, p.field_size
+    )
+    # Two robots grazing on patches k and m are within company_radius only if the centres
+    # are within company_radius + 2 radii.
+    near_start, near_items = neighbour_lists(
+        s.prey_x,
+        s.prey_y,
+        p.company_radius + 2.0 * p.patch_radius,
+        p.near_cells,
+        p.field_size,
+    )
+    return State(
+        s.x,
+        s.y,
+        s.behaviour,
+        s.hunger,
+        s.loneliness,
+        s.load,
+        s.target_x,
+        s.target_y,
+        s.patch,
+        s.grazed,
+        s.inviting,
+        s.inviters,
+        s.prey_x,
+        s.prey_y,
+        s.prey_left,
+        s.demand,
+        s.tally,
+        cell_start,
+        cell_items,
+        near_start,
+        near_items,
+        s.invite_start,
+        s.invite_items,
+        s.invite_reps,
+        s.graze_start,
+        s.graze_items,
+    )
 
 
 # --------------------------------------------------------------------------- stages
+#
+# Each stage first takes the arrays it touches out of the State: reading a field of the tuple
+# inside a loop would take and drop a reference to its array at every access.
 
 
 @njit(inline="always", cache=True)
-def _nearest_inviter(s: State, i: int, range2: float) -> int:
-    best = -1
-    best_d2 = range2
-    for q in range(int(s.tally[T_INVITERS])):
-        j = s.inviters[q]
-        dx = s.x[j] - s.x[i]
-        dy = s.y[j] - s.y[i]
-        d2 = dx * dx + dy * dy
-        if d2 <= best_d2:
-            best_d2 = d2
-            best = j
-    return best
-
-
-@njit(cache=True)
 def listen_and_move(p: Params, s: State, key: uint64, step: int) -> None:
     """Stage 1: hear last step's invites, then take one step of random or directed search."""
+    if s.tally[T_INVITERS] > 0:
+        _bin_inviters(p, s)
+    move(p, s, key, step, 0, p.robots)
+
+
+@njit(inline="always", cache=True)
+def move(p: Params, s: State, key: uint64, step: int, lo: int, hi: int) -> None:
+    """Stage 1 for robots lo..hi-1, once the inviters are binned: listen, then move."""
+    x, y, behaviour, target_x, target_y = s.x, s.y, s.behaviour, s.target_x, s.target_y
+    heard = s.tally[T_INVITERS] > 0
+    start, items = s.invite_start, s.invite_items
     range2 = p.invite_range * p.invite_range
     l = p.step_length
-    for i in range(p.robots):
-        b = s.behaviour[i]
-        if b == GRAZING or b == SHUT_DOWN:
+    for i in range(lo, hi):
+        b = behaviour[i]
+        if b in (GRAZING, SHUT_DOWN):
             continue
-        j = _nearest_inviter(s, i, range2) if s.tally[T_INVITERS] > 0 else -1
+        j = _nearest_inviter(p, x, y, start, items, i, range2) if heard else -1
         if j >= 0:
             if b == DIRECTED_SEARCH and p.commit:
                 # A committed recruit switches only to a closer signal than its target.
-                dx = s.target_x[i] - s.x[i]
-                dy = s.target_y[i] - s.y[i]
-                ex = s.x[j] - s.x[i]
-                ey = s.y[j] - s.y[i]
+                dx = target_x[i] - x[i]
+                dy = target_y[i] - y[i]
+                ex = x[j] - x[i]
+                ey = y[j] - y[i]
                 if ex * ex + ey * ey < dx * dx + dy * dy:
-                    s.target_x[i] = s.x[j]
-                    s.target_y[i] = s.y[j]
+                    target_x[i] = x[j]
+                    target_y[i] = y[j]
             else:
-                s.target_x[i] = s.x[j]
-                s.target_y[i] = s.y[j]
-            s.behaviour[i] = DIRECTED_SEARCH
+                target_x[i] = x[j]
+                target_y[i] = y[j]
+            behaviour[i] = DIRECTED_SEARCH
             b = DIRECTED_SEARCH
         elif b == DIRECTED_SEARCH and not p.commit:
-            s.behaviour[i] = RANDOM_SEARCH
+            behaviour[i] = RANDOM_SEARCH
             b = RANDOM_SEARCH
         if b == RANDOM_SEARCH:
             heading = TWO_PI * uniform(key, uint64(step), i, STREAM_HEADING)
-            s.x[i] += l * np.cos(heading)
-            s.y[i] += l * np.sin(heading)
+            x[i] += l * np.cos(heading)
+            y[i] += l * np.sin(heading)
         else:
-            dx = s.target_x[i] - s.x[i]
-            dy = s.target_y[i] - s.y[i]
+            dx = target_x[i] - x[i]
+            dy = target_y[i] - y[i]
             d = np.sqrt(dx * dx + dy * dy)
             if d <= l:
-                s.x[i] = s.target_x[i]
-                s.y[i] = s.target_y[i]
+                x[i] = target_x[i]
+                y[i] = target_y[i]
             else:
-                s.x[i] += l * dx / d
-                s.y[i] += l * dy / d
+                x[i] += l * dx / d
+                y[i] += l * dy / d
 
 
 @njit(cache=True)
-def detect(p: Params, s: State) -> None:
-    """Stage 2: a searching robot on a patch with prey left settles there to graze.
+def _bin_inviters(p: Params, s: State) -> None:
+    """Last step's inviters into the grid, one per position: the lowest index of those there.
 
-    A recruit that reached its target and found no prey goes back to random search.
+    Recruits stop exactly on their inviter's position, so inviters pile up on a few points of
+    each patch; a query needs only the lowest-indexed inviter of each point, the one that wins
+    the tie. Inviters graze, so they stay put while the others move; they are found by patch
+    in the grazers' lists of the last graze stage (index order within a patch).
     """
-    r2 = p.patch_radius * p.patch_radius
-    for i in range(p.robots):
-        b = s.behaviour[i]
-        if b != RANDOM_SEARCH and b != DIRECTED_SEARCH:
-            continue
-        best = -1
-        best_d2 = r2
-        for k in range(s.prey_x.shape[0]):
-            if s.prey_left[k] <= 0.0:
+    x, y, inviting, reps = s.x, s.y, s.inviting, s.invite_reps
+    graze_start, graze_items = s.graze_start, s.graze_items
+    n = 0
+    for k in range(s.prey_left.shape[0]):
+        first = n
+        for q in range(graze_start[k], graze_start[k + 1]):
+            j = graze_items[q]
+            if not inviting[j]:
                 continue
-            dx = s.x[i] - s.prey_x[k]
-            dy = s.y[i] - s.prey_y[k]
-            d2 = dx * dx + dy * dy
-            if d2 <= best_d2:
-                best_d2 = d2
-                best = k
-        if best >= 0:
-            s.behaviour[i] = GRAZING
-            s.patch[i] = best
-        elif b == DIRECTED_SEARCH and s.x[i] == s.target_x[i] and s.y[i] == s.target_y[i]:
-            s.behaviour[i] = RANDOM_SEARCH
-
-
-@njit(cache=True)
-def graze(p: Params, s: State, key: uint64, step: int) -> None:
-    """Stage 3: settled robots remove prey at rate R_G until full; full robots shut down.
-
-    When the robots on a patch ask for more than it holds, they are served one at a time in a
-    random order (graze.share = "random") or by robot index ("index").
-    """
-    s.demand[:] = 0.0
-    for i in range(p.robots):
-        s.grazed[i] = False
-        if s.behaviour[i] == GRAZING:
-            s.demand[s.patch[i]] += min(p.graze_rate, p.capacity - s.load[i])
-    for k in range(s.demand.shape[0]):
-        if s.demand[k] > s.prey_left[k]:
-            _serve_contested(p, s, key, step, k)
-            s.demand[k] = -1.0  # served: its robots must not take again below
-    for i in range(p.robots):
-        if s.behaviour[i] == GRAZING and s.demand[s.patch[i]] >= 0.0:
-            _take(p, s, i, s.patch[i], min(p.graze_rate, p.capacity - s.load[i]))
-    for i in range(p.robots):
-        if s.behaviour[i] != GRAZING:
-            continue
-        if s.load[i] >= p.capacity:
-            s.behaviour[i] = SHUT_DOWN
-            s.tally[T_FULL] += 1.0
-        elif p.exhausted_search and not s.grazed[i] and s.prey_left[s.patch[i]] <= 0.0:
-            s.behaviour[i] = RANDOM_SEARCH
-            s.patch[i] = -1
+            seen = False
+            for r in range(first, n):
+                m = reps[r]
+                if x[m] == x[j] and y[m] == y[j]:
+                    seen = True
+                    break
+            if not seen:
+                reps[n] = j
+                n += 1
+    bin_points(x, y, reps, n, p.invite_cells, p.field_size, s.invite_start, s.invite_items)
 
 
 @njit(inline="always", cache=True)
-def _take(p: Params, s: State, i: int, k: int, amount: float) -> None:
+def _nearest_inviter(
+    p: Params,
+    x: np.ndarray,
+    y: np.ndarray,
+    start: np.ndarray,
+    items: np.ndarray,
+    i: int,
+    range2: float,
+) -> int:
+    """The nearest inviter within range (lowest index among equals), -1 if none is heard."""
+    nc = p.invite_cells
+    scale = nc / p.field_size
+    cx = cell_of(x[i], scale, nc)
+    cy = cell_of(y[i], scale, nc)
+    best = -1
+    best_d2 = range2
+    for gy in range(max(0, cy - 1), min(nc, cy + 2)):
+        for gx in range(max(0, cx - 1), min(nc, cx + 2)):
+            c = gy * nc + gx
+            for q in range(start[c], start[c + 1]):
+                j = items[q]
+                dx = x[j] - x[i]
+                dy = y[j] - y[i]
+                d2 = dx * dx + dy * dy
+                if d2 < best_d2 or (d2 == best_d2 and (best < 0 or j < best)):
+                    best_d2 = d2
+                    best = j
+    return best
+
+
+@njit(inline="always", cache=True)
+def detect(p: Params, s: State) -> None:
+    """Stage 2: a searching robot on a patch with prey left settles there to graze.
+
+    It settles on the nearest such patch (lowest index among equals). A recruit that reached
+    its target and found no prey goes back to random search.
+    """
+    detect_robots(p, s, 0, p.robots)
+
+
+@njit(inline="always", cache=True)
+def detect_robots(p: Params, s: State, lo: int, hi: int) -> None:
+    """Stage 2 for robots lo..hi-1."""
+    x, y, behaviour, patch, target_x, target_y = (
+        s.x,
+        s.y,
+        s.behaviour,
+        s.patch,
+        s.target_x,
+        s.target_y,
+    )
+    prey_x, prey_y, prey_left = s.prey_x, s.prey_y, s.prey_left
+    start, items = s.patch_cell_start, s.patch_cell_items
+    r2 = p.patch_radius * p.patch_radius
+    nc = p.patch_cells
+    scale = nc / p.field_size
+    for i in range(lo, hi):
+        b = behaviour[i]
+        if b != RANDOM_SEARCH and b != DIRECTED_SEARCH:
+            continue
+        c = cell_of(y[i], scale, nc) * nc + cell_of(x[i], scale, nc)
+        best = -1
+        best_d2 = r2
+        for q in range(start[c], start[c + 1]):
+            k = items[q]
+            if prey_left[k] <= 0.0:
+                continue
+            dx = x[i] - prey_x[k]
+            dy = y[i] - prey_y[k]
+            d2 = dx * dx + dy * dy
+            if d2 < best_d2 or (d2 == best_d2 and (best < 0 or k < best)):
+                best_d2 = d2
+                best = k
+        if best >= 0:
+            behaviour[i] = GRAZING
+            patch[i] = best
+        elif b == DIRECTED_SEARCH and x[i] == target_x[i] and y[i] == target_y[i]:
+            behaviour[i] = RANDOM_SEARCH
+
+
+@njit(inline="always", cache=True)
+def graze(p: Params, s: State, key: uint64, step: int) -> None:
+    """Stage 3: settled robots remove prey at rate R_G until full; full robots shut down.
+
+    Patch by patch, in index order. When the robots on a patch ask for more than it holds,
+    they are served one at a time in a random order (graze.share = "random") or by robot
+    index ("index"); otherwise each takes what it asks.
+    """
+    behaviour, load, grazed, patch = s.behaviour, s.load, s.grazed, s.patch
+    prey_left, demand, tally = s.prey_left, s.demand, s.tally
+    start, items = s.graze_start, s.graze_items
+    _sort_grazers(p, behaviour, load, patch, grazed, demand, start, items)
+    for k in range(prey_left.shape[0]):
+        if start[k + 1] == start[k] or prey_left[k] <= 0.0:
+            continue  # nobody here, or nothing left for those who settled
+        who = items[start[k] : start[k + 1]]
+        if demand[k] > prey_left[k]:
+            _serve_contested(p, key, step, k, who, load, grazed, prey_left, tally)
+        else:
+            for i in who:
+                _take(load, grazed, prey_left, tally, i, k, min(p.graze_rate, p.capacity - load[i]))
+    for i in range(p.robots):
+        if behaviour[i] != GRAZING:
+            continue
+        if load[i] >= p.capacity:
+            behaviour[i] = SHUT_DOWN
+            tally[T_FULL] += 1.0
+        elif p.exhausted_search and not grazed[i] and prey_left[patch[i]] <= 0.0:
+            behaviour[i] = RANDOM_SEARCH
+            patch[i] = -1
+
+
+@njit(cache=True)
+def _sort_grazers(
+    p: Params,
+    behaviour: np.ndarray,
+    load: np.ndarray,
+    patch: np.ndarray,
+    grazed: np.ndarray,
+    demand: np.ndarray,
+    start: np.ndarray,
+    items: np.ndarray,
+) -> None:
+    """Grazing robots by patch (CSR start/items, index order), and what each patch is asked."""
+    demand[:] = 0.0
+    start[:] = 0
+    for i in range(p.robots):
+        grazed[i] = False
+        if behaviour[i] == GRAZING:
+            k = patch[i]
+            demand[k] += min(p.graze_rate, p.capacity - load[i])
+            start[k + 1] += 1
+    patches = demand.shape[0]
+    for k in range(patches):
+        start[k + 1] += start[k]
+    for i in range(p.robots):
+        if behaviour[i] == GRAZING:
+            k = patch[i]
+            items[start[k]] = i
+            start[k] += 1
+    for k in range(patches, 0, -1):
+        start[k] = start[k - 1]
+    start[0] = 0
+
+
+@njit(inline="always", cache=True)
+def _take(
+    load: np.ndarray,
+    grazed: np.ndarray,
+    prey_left: np.ndarray,
+    tally: np.ndarray,
+    i: int,
+    k: int,
+    amount: float,
+) -> None:
     if amount > 0.0:
-        s.load[i] += amount
-        s.prey_left[k] -= amount
-        s.tally[T_REMOVED] += amount
-        s.tally[T_GRAZE_STEPS] += 1.0
-        s.grazed[i] = True
+        load[i] += amount
+        prey_left[k] -= amount
+        tally[T_REMOVED] += amount
+        tally[T_GRAZE_STEPS] += 1.0
+        grazed[i] = True
 
 
 @njit(cache=True)
-def _serve_contested(p: Params, s: State, key: uint64, step: int, k: int) -> None:
-    """Serve every robot settled on patch k, in share order, until the patch is empty."""
-    count = 0
-    for i in range(p.robots):
-        if s.behaviour[i] == GRAZING and s.patch[i] == k:
-            count += 1
-    who = np.empty(count, np.int64)
-    order_key = np.empty(count)
-    c = 0
-    for i in range(p.robots):
-        if s.behaviour[i] == GRAZING and s.patch[i] == k:
-            who[c] = i
-            order_key[c] = uniform(key, uint64(step), i, STREAM_SHARE) if p.share_random else i
-            c += 1
-    for q in np.argsort(order_key, kind="mergesort"):
+def _serve_contested(
+    p: Params,
+    key: uint64,
+    step: int,
+    k: int,
+    who: np.ndarray,
+    load: np.ndarray,
+    grazed: np.ndarray,
+    prey_left: np.ndarray,
+    tally: np.ndarray,
+) -> None:
+    """Serve the robots ``who`` settled on patch k (index order), in share order, until empty."""
+    if p.share_random:
+        order_key = np.empty(who.shape[0])
+        for c in range(who.shape[0]):
+            order_key[c] = uniform(key, uint64(step), who[c], STREAM_SHARE)
+        order = np.argsort(order_key, kind="mergesort")
+    else:
+        order = np.arange(who.shape[0])
+    for q in order:
         i = who[q]
-        want = min(p.graze_rate, p.capacity - s.load[i], s.prey_left[k])
-        _take(p, s, i, k, want)
+        want = min(p.graze_rate, p.capacity - load[i], prey_left[k])
+        _take(load, grazed, prey_left, tally, i, k, want)
 
 
-@njit(cache=True)
+@njit(inline="always", cache=True)
 def update_emotions(p: Params, s: State) -> None:
     """Stage 4: the hunger and loneliness update rules, both bounded in [1, 100].
 
@@ -356,31 +593,72 @@ def update_emotions(p: Params, s: State) -> None:
     time step or not." "Increase or decrease L ... depending on whether a grazing robot is
     within a certain proximity of other grazing robots. Keep increasing L when the robot is
     not grazing in the current time step." Shut-down robots no longer update.
+
+    Company is looked for among the robots that grazed on patch[i] or on a patch near it
+    (State.near_*: centres within company_radius + 2 radii).
     """
+    update_robots(p, s, 0, p.robots)
+
+
+@njit(inline="always", cache=True)
+def update_robots(p: Params, s: State, lo: int, hi: int) -> None:
+    """Stage 4 for robots lo..hi-1."""
+    behaviour, grazed, hunger, loneliness = s.behaviour, s.grazed, s.hunger, s.loneliness
+    x, y, patch = s.x, s.y, s.patch
+    near_start, near_items, graze_start, graze_items = (
+        s.near_start,
+        s.near_items,
+        s.graze_start,
+        s.graze_items,
+    )
     c2 = p.company_radius * p.company_radius
-    for i in range(p.robots):
-        if s.behaviour[i] == SHUT_DOWN:
+    for i in range(lo, hi):
+        if behaviour[i] == SHUT_DOWN:
             continue
-        if s.grazed[i]:
-            h = s.hunger[i] - p.hunger_down
-            company = 0
-            for j in range(p.robots):
-                if j != i and s.grazed[j]:
-                    dx = s.x[j] - s.x[i]
-                    dy = s.y[j] - s.y[i]
-                    if dx * dx + dy * dy <= c2:
-                        company += 1
-                        if company >= p.company_count:
-                            break
-            if company >= p.company_count:
-                lv = s.loneliness[i] - p.loneliness_down
+        if grazed[i]:
+            h = hunger[i] - p.hunger_down
+            k = patch[i]
+            if _in_company(
+                p, x, y, grazed, near_start, near_items, graze_start, graze_items, i, k, c2
+            ):
+                lv = loneliness[i] - p.loneliness_down
             else:
-                lv = s.loneliness[i] + p.loneliness_up
+                lv = loneliness[i] + p.loneliness_up
         else:
-            h = s.hunger[i] + p.hunger_up
-            lv = s.loneliness[i] + p.loneliness_up
-        s.hunger[i] = min(100.0, max(1.0, h))
-        s.loneliness[i] = min(100.0, max(1.0, lv))
+            h = hunger[i] + p.hunger_up
+            lv = loneliness[i] + p.loneliness_up
+        hunger[i] = min(100.0, max(1.0, h))
+        loneliness[i] = min(100.0, max(1.0, lv))
+
+
+@njit(inline="always", cache=True)
+def _in_company(
+    p: Params,
+    x: np.ndarray,
+    y: np.ndarray,
+    grazed: np.ndarray,
+    near_start: np.ndarray,
+    near_items: np.ndarray,
+    graze_start: np.ndarray,
+    graze_items: np.ndarray,
+    i: int,
+    k: int,
+    c2: float,
+) -> bool:
+    """At least company_count other robots that grazed this step are within company_radius."""
+    company = 0
+    for a in range(near_start[k], near_start[k + 1]):
+        m = near_items[a]
+        for q in range(graze_start[m], graze_start[m + 1]):
+            j = graze_items[q]
+            if j != i and grazed[j]:
+                dx = x[j] - x[i]
+                dy = y[j] - y[i]
+                if dx * dx + dy * dy <= c2:
+                    company += 1
+                    if company >= p.company_count:
+                        return True
+    return False
 
 
 @njit(inline="always", cache=True)
@@ -395,23 +673,25 @@ def emotional_state(p: Params, hunger: float, loneliness: float) -> int:
     return 2 * int(hh) + int(lh)
 
 
-@njit(cache=True)
+@njit(inline="always", cache=True)
 def decide_invites(p: Params, s: State) -> None:
     """Stage 5: a robot that grazed this step and is not full invites in its heuristic's states."""
+    grazed, behaviour, hunger, loneliness = s.grazed, s.behaviour, s.hunger, s.loneliness
+    inviting, inviters = s.inviting, s.inviters
     n_inv = 0
     for i in range(p.robots):
         inv = False
-        if s.grazed[i] and s.behaviour[i] == GRAZING:
-            inv = (p.invite_mask >> emotional_state(p, s.hunger[i], s.loneliness[i])) & 1 == 1
-        s.inviting[i] = inv
+        if grazed[i] and behaviour[i] == GRAZING:
+            inv = (p.invite_mask >> emotional_state(p, hunger[i], loneliness[i])) & 1 == 1
+        inviting[i] = inv
         if inv:
-            s.inviters[n_inv] = i
+            inviters[n_inv] = i
             n_inv += 1
     s.tally[T_INVITERS] = n_inv
     s.tally[T_INVITE_STEPS] += n_inv
 
 
-@njit(cache=True)
+@njit(inline="always", cache=True)
 def step(p: Params, s: State, key: uint64, t: int) -> None:
     """One time step t (0-based) of one run."""
     listen_and_move(p, s, key, t)
@@ -426,7 +706,16 @@ def step(p: Params, s: State, key: uint64, t: int) -> None:
 
 @njit(cache=True)
 def _snapshot(s: State, rec: tuple, t: int) -> None:
-    rx, ry, rb, rinv, rh, rl, rload, rprey = rec[0], rec[1], rec[2], rec[3], rec[4], rec[5], rec[6], rec[7]
+    rx, ry, rb, rinv, rh, rl, rload, rprey = (
+        rec[0],
+        rec[1],
+        rec[2],
+        rec[3],
+        rec[4],
+        rec[5],
+        rec[6],
+        rec[7],
+    )
     rx[t] = s.x
     ry[t] = s.y
     rb[t] = s.behaviour
@@ -476,6 +765,49 @@ def simulate_runs(p: Params, seed: int, runs: np.ndarray, curves: np.ndarray) ->
     rec = empty_record()
     for q in prange(runs.shape[0]):
         out[q] = simulate_run(p, seed, runs[q], curves[q], False, rec)
+    return out
+
+
+@njit(parallel=True, cache=True)
+def swarm_step(p: Params, s: State, key: uint64, t: int, chunks: int) -> None:
+    """One time step of one big swarm: the per-robot stages split in chunks over the threads.
+
+    The same stages as :func:`step`, in the same order, with the same result: within stages
+    1, 2 and 4 a robot writes only its own entries and reads only entries that the stage does
+    not write (inviters graze, so they do not move). Grazing, which shares patches, and the
+    list of inviters stay sequential.
+    """
+    n = p.robots
+    if s.tally[T_INVITERS] > 0:
+        _bin_inviters(p, s)
+    for c in prange(chunks):
+        move(p, s, key, t, c * n // chunks, (c + 1) * n // chunks)
+    for c in prange(chunks):
+        detect_robots(p, s, c * n // chunks, (c + 1) * n // chunks)
+    graze(p, s, key, t)
+    for c in prange(chunks):
+        update_robots(p, s, c * n // chunks, (c + 1) * n // chunks)
+    decide_invites(p, s)
+
+
+@njit(cache=True)
+def simulate_swarm(p: Params, seed: int, run: int, curve: np.ndarray, chunks: int) -> np.ndarray:
+    """One run of a big swarm with :func:`swarm_step`; the same result as :func:`simulate_run`."""
+    key = run_key(seed, run)
+    s = initial_state(p, key)
+    half = 0.5 * p.patch_content.sum()
+    steps_to_half = -1.0
+    for t in range(p.steps):
+        swarm_step(p, s, key, t, chunks)
+        curve[t] = s.tally[T_REMOVED]
+        if steps_to_half < 0 and s.tally[T_REMOVED] >= half:
+            steps_to_half = t + 1.0
+    out = np.empty(5)
+    out[0] = s.tally[T_REMOVED]
+    out[1] = s.tally[T_INVITE_STEPS]
+    out[2] = s.tally[T_GRAZE_STEPS]
+    out[3] = s.tally[T_FULL]
+    out[4] = steps_to_half
     return out
 
 
