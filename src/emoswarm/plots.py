@@ -65,7 +65,7 @@ def case_label(scenario: str) -> str:
     return CASE_LABEL.get(scenario, scenario)
 
 
-def save(fig: Figure, path_stem: Path) -> list[Path]:
+def save(fig: Figure, path_stem: Path, dpi: int = 150) -> list[Path]:
     """Write ``<stem>.png`` and ``<stem>.svg``; returns both paths."""
     from emoswarm.store import atomic_write
 
@@ -73,7 +73,7 @@ def save(fig: Figure, path_stem: Path) -> list[Path]:
     paths = []
     for ext in ("png", "svg"):
         path = path_stem.with_suffix(f".{ext}")
-        atomic_write(path, lambda tmp, ext=ext: fig.savefig(tmp, format=ext, dpi=150))
+        atomic_write(path, lambda tmp, ext=ext: fig.savefig(tmp, format=ext, dpi=dpi))
         paths.append(path)
     plt.close(fig)
     return paths

@@ -80,10 +80,11 @@ def render_markdown(report: Report) -> str:
             out.append(block[1])
         elif kind == "table":
             frame: pd.DataFrame = block[1]
-            out.append("| " + " | ".join(_md_cell(c) for c in frame.columns) + " |")
-            out.append("|" + "---|" * len(frame.columns))
+            lines = ["| " + " | ".join(_md_cell(c) for c in frame.columns) + " |"]
+            lines.append("|" + "---|" * len(frame.columns))
             for row in frame.itertuples(index=False):
-                out.append("| " + " | ".join(_md_cell(v) for v in row) + " |")
+                lines.append("| " + " | ".join(_md_cell(v) for v in row) + " |")
+            out.append("\n".join(lines))
         elif kind == "fig":
             png, caption, base = block[1], block[2], block[3]
             out.append(f"![{caption}]({png.relative_to(base).as_posix()})\n\n*{caption}*")
@@ -372,7 +373,8 @@ def run_sensitivity(
                     "ours": r.ours,
                 }
             )
-        figs[reading.name] = plots.save(plots.removed_figure(table), folder / "removed")[0]
+        # one per reading: a lower resolution keeps the self-contained page small
+        figs[reading.name] = plots.save(plots.removed_figure(table), folder / "removed", dpi=60)[0]
         del res
     frame = pd.DataFrame(rows)
     grid = frame.assign(
