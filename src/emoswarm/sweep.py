@@ -518,7 +518,8 @@ def _local_cluster(workers: int | None) -> Any:
         processes=True,
         host="127.0.0.1",
         dashboard_address="127.0.0.1:0",
-        env={"NUMBA_NUM_THREADS": "1"},
+        # No NUMBA_NUM_THREADS here: the Nanny's env reaches Numba after its thread pool
+        # started, and a compile then fails; compute_chunk caps Numba at one thread instead.
     )
 
 
