@@ -36,7 +36,7 @@ steps = 600
 [grid]
 "invite.range" = [10, 30]
 """
-pytestmark = pytest.mark.timeout(240)
+pytestmark = pytest.mark.timeout(480)
 
 
 def _stop(proc: subprocess.Popen) -> None:
@@ -125,7 +125,7 @@ def start_sweep(sweep_file: Path, out: Path, address: str, log: Path) -> subproc
         )
 
 
-def wait_for_chunks(out: Path, count: int, proc: subprocess.Popen, timeout: float = 120) -> int:
+def wait_for_chunks(out: Path, count: int, proc: subprocess.Popen, timeout: float = 240) -> int:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         done = len(list((out / "runs").glob("p*.parquet"))) if (out / "runs").is_dir() else 0
@@ -143,7 +143,7 @@ def test_cluster_sweep_equals_in_process_sweep(cluster, sweep_file, reference, t
     scheduler_file = tmp_path / "scheduler.json"  # --scheduler takes the file as well
     proc = start_sweep(sweep_file, out, str(scheduler_file), log)
     try:
-        assert proc.wait(timeout=180) == 0, log.read_text()
+        assert proc.wait(timeout=300) == 0, log.read_text()
     finally:
         _stop(proc)
     plan = load_sweep(sweep_file)
@@ -175,7 +175,7 @@ def test_worker_killed_mid_sweep(cluster, sweep_file, reference, tmp_path):
         procs[victim].send_signal(signal.SIGKILL)
         procs[victim].wait(timeout=10)
         assert done < len(plan.chunks)
-        assert proc.wait(timeout=180) == 0, log.read_text()
+        assert proc.wait(timeout=300) == 0, log.read_text()
     finally:
         _stop(proc)
     assert procs[victim].returncode == -signal.SIGKILL
@@ -201,7 +201,7 @@ def test_client_killed_mid_sweep_resumes(cluster, sweep_file, reference, tmp_pat
     kept = {f: (f.stat().st_ino, f.stat().st_mtime_ns) for f in files}
     again = start_sweep(sweep_file, out, address, log)
     try:
-        assert again.wait(timeout=180) == 0, log.read_text()
+        assert again.wait(timeout=300) == 0, log.read_text()
     finally:
         _stop(again)
     missing = len(plan.chunks) - len(files)

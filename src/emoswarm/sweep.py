@@ -110,9 +110,7 @@ class SweepFile(_Model):
     chunk_runs: int | None = Field(
         None, ge=1, description="runs per task (default: about a second of work)"
     )
-    fixed: dict[str, Any] = Field(
-        default_factory=dict, alias="set", description="keys fixed for every point"
-    )
+    set: dict[str, Any] = Field(default_factory=dict, description="keys fixed for every point")
     grid: dict[str, Any] | None = Field(None, description="dotted key -> list of values")
     points: list[dict[str, Any]] | None = Field(None, description="explicit points")
     lhs: LatinHypercube | None = Field(None, description="Latin hypercube sample")
@@ -296,7 +294,7 @@ def plan_sweep(
             f"{source}: give exactly one of [grid], points or [lhs]"
             + (f" (found {', '.join(ways)})" if ways else "")
         )
-    fixed = _flatten(spec.fixed)
+    fixed = _flatten(spec.set)
     try:
         if spec.grid is not None:
             points = _grid_points(_flatten(spec.grid))
@@ -357,7 +355,8 @@ def plan_sweep(
         size = spec.chunk_runs or _estimate_chunk_runs(config, spec.runs)
         chunks.extend(_chunks((i, j), spec.runs, min(size, spec.runs)))
 
-    identity = {
+    identity = {  # what the rows depend on; chunking is not part of it
+        "emoswarm": version("emoswarm"),
         "runs": spec.runs,
         "seed": spec.seed,
         "cells": [[c.to_dict(), _heuristic_data(h)] for c, h in cells.values()],
@@ -419,7 +418,8 @@ def _stored_plan(out: Path) -> dict[str, Any] | None:
 
 
 def _differences(stored: dict[str, Any], spec: dict[str, Any]) -> str:
-    names = ("scenario", "heuristics", "runs", "seed", "set", "points", "base", "heuristic")
+    names = ("emoswarm", "scenario", "heuristics", "runs", "seed", "set", "points", "base")
+    names += ("heuristic",)
     diff = [k for k in names if stored.get(k) != spec.get(k)]
     return ", ".join(diff) if diff else "the resolved configurations"
 
