@@ -122,7 +122,9 @@ def _heatmaps(summary: pd.DataFrame, keys: tuple[str, str], out: Path) -> list[P
                 v = cell[col].to_numpy(dtype=np.float64)
                 ok = np.isfinite(v)
                 image = ax.scatter(x[ok], y[ok], c=v[ok], vmin=vmin, vmax=vmax, cmap="viridis")
-                ax.scatter(x[~ok], y[~ok], marker="x", color="k", label="inf")
+                if not ok.all():
+                    ax.scatter(x[~ok], y[~ok], marker="x", color="k", label="inf (no invites)")
+                    ax.legend(loc="best", fontsize=8)
                 if xc:
                     ax.set_xticks(range(len(xc)), [str(c) for c in xc])
                 if yc:
