@@ -154,18 +154,23 @@ def bench_mesa(runs: int, steps: int, workers: int) -> dict:
 # --------------------------------------------------------------------------- 3. scale
 
 
-def scale_one(n: int, steps: int, heuristic: str) -> dict:
+def scale_one(n: int, steps: int, heuristic: str, threads: int) -> dict:
     """One N in this (fresh) process: compile small first, then time one run of N robots."""
+    from emoswarm.engine import kernel, make_params
+    from emoswarm.engine.rng import run_key
     from scale import scaled_config
 
-    run_batch(scaled_config(1000, steps=5), BUILTIN[heuristic], 1)
+    run_batch(scaled_config(1000, steps=5), BUILTIN[heuristic], 1, threads=threads)
     config = scaled_config(n, steps=steps)
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     t0 = time.perf_counter()
-    r = run_batch(config, BUILTIN[heuristic], 1, seed=SEED)
+    r = run_batch(config, BUILTIN[heuristic], 1, seed=SEED, threads=threads)
     wall = time.perf_counter() - t0
     rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    state = kernel.initial_state(make_params(config, BUILTIN[heuristic]), run_key(SEED, 0))
     return {
+        "threads": threads,
+        "state_bytes_per_robot": sum(a.nbytes for a in state) / n,
         "n": n,
         "field": config.field.size,
         "patches": config.patch_count,
@@ -178,11 +183,11 @@ def scale_one(n: int, steps: int, heuristic: str) -> dict:
     }
 
 
-def bench_scale(sizes: list[int], steps: int, heuristic: str) -> list[dict]:
+def bench_scale(sizes: list[int], steps: int, heuristic: str, threads: int) -> list[dict]:
     rows = []
     for n in sizes:
         cmd = [sys.executable, __file__, "--scale-one", str(n), "--steps", str(steps)]
-        cmd += ["--heuristic", heuristic]
+        cmd += ["--heuristic", heuristic, "--threads", str(threads)]
         out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
         rows.append(json.loads(out.strip().splitlines()[-1]))
         print(f"  N = {n:>9,}: {rows[-1]['ns']:.1f} ns/robot-step", flush=True)
@@ -280,18 +285,20 @@ def report(m: dict, floor: dict, mesa: dict, scale: list[dict], quick: bool) -> 
         "",
         "Case A grown to N robots at the paper's densities (benchmarks/scale.py: 26.7 area "
         "units and 100 prey per robot, groups of 30 released at random points), hunger-"
-        "loneliness, 1500 steps, one run parallel over robots, each N in a fresh process. "
-        "Memory: growth of peak RSS during the run / N.",
+        f"loneliness, 1500 steps, one run on {scale[0]['threads']} thread(s), each N in a fresh "
+        "process. Memory: the growth of peak RSS during the run / N (0 where the run stays "
+        "under the peak that compiling left), and the bytes of the run's State arrays / N.",
         "",
-        "| N | field edge | patches | wall s | ns per robot-step | / N=1e3 | bytes per robot "
-        "| peak RSS MB | removed % |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| N | field edge | patches | wall s | ns per robot-step | / N=1e3 | peak RSS growth "
+        "B/robot | State B/robot | peak RSS MB | removed % |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in scale:
         lines.append(
             f"| {r['n']:,} | {r['field']:.0f} | {r['patches']:,} | {r['wall_s']:.1f} | "
             f"{r['ns']:.1f} | {r['ns'] / first:.2f} | {r['bytes_per_robot']:.0f} | "
-            f"{r['peak_rss_mb']:.0f} | {r['removed_pct']:.1f} |"
+            f"{r['state_bytes_per_robot']:.0f} | {r['peak_rss_mb']:.0f} | "
+            f"{r['removed_pct']:.1f} |"
         )
     lines += [
         "",
@@ -310,9 +317,16 @@ def main() -> None:
     ap.add_argument("--scale-one", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--steps", type=int, default=1500, help=argparse.SUPPRESS)
     ap.add_argument("--heuristic", default="hl", help=argparse.SUPPRESS)
+    ap.add_argument(
+        "--scale-threads",
+        type=int,
+        default=1,
+        help="threads for the one-swarm runs (default 1: the per-core cost; see RESULTS.md)",
+    )
+    ap.add_argument("--threads", type=int, default=1, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.scale_one:
-        print(json.dumps(scale_one(args.scale_one, args.steps, args.heuristic)))
+        print(json.dumps(scale_one(args.scale_one, args.steps, args.heuristic, args.threads)))
         return
     q = args.quick
     m = machine()
@@ -325,7 +339,7 @@ def main() -> None:
     print(f"  Mesa / engine per robot-step = {mesa['speedup']:.0f}", flush=True)
     print("3. scale ...", flush=True)
     sizes = [1000, 10_000] if q else [1000, 10_000, 100_000, 1_000_000]
-    scale = bench_scale(sizes, steps=300 if q else 1500, heuristic="hl")
+    scale = bench_scale(sizes, 300 if q else 1500, "hl", args.scale_threads)
     plot_scale(scale, HERE / "scaling.png")
     text = report(m, floor, mesa, scale, q)
     args.out.write_text(text, encoding="utf-8")

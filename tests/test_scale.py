@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from scipy.stats import ks_2samp
 
+from emoswarm import engine
 from emoswarm.config import load_scenario
 from emoswarm.engine import kernel, make_params, run_batch
 from emoswarm.engine.kernel import SCRATCH, initial_state, step
@@ -68,8 +69,9 @@ def test_parallel_swarm_step_gives_the_sequential_run():
     assert np.array_equal(seq_curve, par_curve)
 
 
-def test_batch_of_one_big_swarm_matches_a_batch_of_many_runs():
+def test_batch_of_one_big_swarm_matches_a_batch_of_many_runs(monkeypatch):
     """run_batch picks the swarm path for a lone big run; the run's outcome is the same."""
+    monkeypatch.setattr(engine, "SWARM_ROBOTS", 5000)
     config = scaled_config(6000, steps=60)
     one = run_batch(config, BUILTIN["hl"], [3], seed=5, threads=2)
     many = run_batch(config, BUILTIN["hl"], [3, 4], seed=5, threads=2)

@@ -34,7 +34,9 @@ __all__ = [
 # rejection sampling becomes slow or impossible (random close packing of discs is ~0.55).
 MAX_PATCH_COVER = 0.35
 # From this many robots per run on, a batch of few runs is parallel over robots, not runs.
-SWARM_ROBOTS = 5_000
+# (On a busy machine the threads' barriers, three per step, cost more than they save;
+# benchmarks/RESULTS.md.)
+SWARM_ROBOTS = 200_000
 # Cells per axis of any grid, at most (the CSR index of a grid holds cells**2 + 1 int32).
 MAX_CELLS = 2048
 

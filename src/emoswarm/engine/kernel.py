@@ -40,7 +40,9 @@ from emoswarm.engine.rng import (
     STREAM_SCATTER_A,
     STREAM_SCATTER_R,
     STREAM_SHARE,
+    draw,
     run_key,
+    step_key,
     uniform,
 )
 
@@ -326,6 +328,7 @@ def move(p: Params, s: State, key: uint64, step: int, lo: int, hi: int) -> None:
     start, items = s.invite_start, s.invite_items
     range2 = p.invite_range * p.invite_range
     l = p.step_length
+    hk = step_key(key, uint64(step))
     for i in range(lo, hi):
         b = behaviour[i]
         if b in (GRAZING, SHUT_DOWN):
@@ -350,7 +353,7 @@ def move(p: Params, s: State, key: uint64, step: int, lo: int, hi: int) -> None:
             behaviour[i] = RANDOM_SEARCH
             b = RANDOM_SEARCH
         if b == RANDOM_SEARCH:
-            heading = TWO_PI * uniform(key, uint64(step), i, STREAM_HEADING)
+            heading = TWO_PI * draw(hk, i, STREAM_HEADING)
             x[i] += l * np.cos(heading)
             y[i] += l * np.sin(heading)
         else:

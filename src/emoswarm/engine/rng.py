@@ -50,6 +50,17 @@ def run_key(seed: int, run: int) -> uint64:
 @njit(inline="always", cache=True)
 def uniform(key: uint64, step: uint64, robot: int, stream: int) -> float:
     """A double in [0, 1), the draw of ``robot`` for ``stream`` at ``step`` of a run."""
-    h = mix64(key ^ (uint64(step) * _GOLDEN))
-    h = mix64(h ^ (uint64(robot) * _C_ROBOT + uint64(stream)))
+    return draw(step_key(key, step), robot, stream)
+
+
+@njit(inline="always", cache=True)
+def step_key(key: uint64, step: uint64) -> uint64:
+    """The first half of :func:`uniform`, shared by every draw of one step of a run."""
+    return mix64(key ^ (uint64(step) * _GOLDEN))
+
+
+@njit(inline="always", cache=True)
+def draw(step_key: uint64, robot: int, stream: int) -> float:
+    """The second half of :func:`uniform`: ``draw(step_key(key, step), ...) == uniform(key, step, ...)``."""
+    h = mix64(step_key ^ (uint64(robot) * _C_ROBOT + uint64(stream)))
     return float(h >> _S11) * _TO_UNIT
