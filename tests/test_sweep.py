@@ -353,3 +353,31 @@ def test_example_sweep_files_are_valid():
         assert plan.chunks
     ten = load_sweep(Path(__file__).parent.parent / "examples" / "sweep-range.toml")
     assert (len(ten.points), len(ten.heuristic_names), ten.runs) == (10, 2, 100)
+
+
+def test_latin_hypercube_sweep_draws_scattered_heatmaps(tmp_path, client):
+    data = {k: v for k, v in SMALL.items() if k != "grid"}
+    data["lhs"] = {
+        "samples": 4,
+        "ranges": {"invite.range": [2.0, 30.0], "robots.capacity": [5, 50]},
+    }
+    report = run_sweep(plan_sweep(data), tmp_path, client=client, progress=False)
+    assert sorted(p.name for p in report.plots) == ["heatmap-nu.png", "heatmap-removed.png"]
+
+
+@pytest.mark.parametrize("flags", [["--no-plots", "--progress"], ["--plots", "--no-progress"]])
+def test_cli_plots_and_progress_options(tmp_path, client, flags):
+    sweep = tmp_path / "s.toml"
+    sweep.write_text(
+        'heuristics = ["hl"]\nruns = 4\nchunk_runs = 2\n[set]\nsteps = 40\n'
+        '[grid]\n"invite.range" = [5, 30]\n'
+    )
+    out = tmp_path / "out"
+    address = client.scheduler.address  # in-process scheduler: the CLI runs in this process
+    result = CliRunner().invoke(
+        main, ["sweep", str(sweep), "--out", str(out), "--scheduler", address, *flags]
+    )
+    assert result.exit_code == 0, result.output
+    assert (out / "plots" / "lines.png").is_file() == ("--plots" in flags)
+    assert ("4/4" in result.output) == ("--progress" in flags)  # tqdm: chunks done / all
+    assert "computed 4 of 4 chunks" in result.output
