@@ -69,9 +69,10 @@ __all__ = [
     "summarize_sweep",
 ]
 
-#: CPU seconds per robot-step, measured on paper-a (1500 steps x 60 robots: 8-10 ms per run on
-#: one core); used only to size chunks, never to change results.
-SECONDS_PER_ROBOT_STEP = 1.0e-7
+#: CPU seconds per robot-step, measured on paper-a (1500 steps x 60 robots: ~4 ms per run on
+#: one core, 30 robots ~2.4 ms, 120 robots ~6 ms); used only to size chunks, never to change
+#: results.
+SECONDS_PER_ROBOT_STEP = 5.0e-8
 #: Work aimed at per chunk: long enough that Dask's per-task overhead (~ms) stays small.
 CHUNK_SECONDS = 1.0
 
