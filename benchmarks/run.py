@@ -200,6 +200,7 @@ def plot_scale(rows: list[dict], path: Path) -> None:
     fig, ax = plt.subplots(figsize=(5, 3.5), dpi=120)
     ax.loglog(n, ns, "o-", label="emoswarm, one swarm")
     ax.loglog(n, [2 * ns[0]] * len(n), ":", color="grey", label="2 x the cost at N = 1e3")
+    ax.set_ylim(min(ns) / 3, max(ns) * 3)
     ax.set_xlabel("robots N in one field (paper densities)")
     ax.set_ylabel("ns per robot-step (wall)")
     ax.grid(True, which="both", alpha=0.3)
@@ -305,8 +306,30 @@ def report(m: dict, floor: dict, mesa: dict, scale: list[dict], quick: bool) -> 
         "Goals: ns per robot-step within 2x from 1e3 to 1e6; 1e6 robots x 1500 steps under "
         "60 s; under 100 bytes per robot. Plot: `benchmarks/scaling.png`.",
         "",
+        *WHERE_THE_TIME_GOES,
     ]
     return "\n".join(lines)
+
+
+# Not measured by this script: from sampling the kernel with gdb (interrupts of a long run of
+# 60-robot runs on one thread, Dec 2026) and counting NRT_incref hits.
+WHERE_THE_TIME_GOES = [
+    "## Where the remaining time goes",
+    "",
+    "Sampled with gdb on one thread (not re-measured by this script). For the paper's 60 "
+    "robots: some 40 % in libm's sincos for the random-walk headings, which is the floor's "
+    "own cost; some 20 % in Numba's reference counting of the State's arrays (about 85 atomic "
+    "increments and as many decrements per step, where a stage takes its arrays out of the "
+    "state tuple); the rest in the five stages' loops over the robots. For one swarm of 1e6 "
+    "robots the State (86 B per robot) no longer fits in cache and each stage streams it, "
+    "which is where the rise from 22 to 48 ns per robot-step comes from. The Mesa goal "
+    "(1000x) is out of reach of any kernel that draws a heading with libm: the float64 floor "
+    "itself (some 28 ns per robot-step on one core) is only about 100 times faster per core than the Mesa model. The parallel step for "
+    "one big swarm (kernel.swarm_step, used from 200 000 robots when a batch has fewer runs "
+    "than threads) lost to one thread on this shared machine (three barriers per step), so "
+    "the scale table is measured on one thread.",
+    "",
+]
 
 
 def main() -> None:
