@@ -32,16 +32,12 @@ def main() -> None:
 
 
 def _register() -> None:
-    from emoswarm.cli import run, viewer
+    """Add every command module's commands; each module lists its own in ``COMMANDS``."""
+    from emoswarm.cli import reproduce, run, sweep, viewer
 
-    for command in run.COMMANDS + viewer.COMMANDS:
-        main.add_command(command)
-    from emoswarm.cli.sweep import sweep
-
-    main.add_command(sweep)
-    from emoswarm.cli.reproduce import reproduce
-
-    main.add_command(reproduce)
+    for module in (run, reproduce, viewer, sweep):
+        for command in module.COMMANDS:
+            main.add_command(command)
 
 
 _register()
