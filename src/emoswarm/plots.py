@@ -73,7 +73,11 @@ def save(fig: Figure, path_stem: Path, dpi: int = 150) -> list[Path]:
     paths = []
     for ext in ("png", "svg"):
         path = path_stem.with_suffix(f".{ext}")
-        atomic_write(path, lambda tmp, ext=ext: fig.savefig(tmp, format=ext, dpi=dpi))
+        # "tight" keeps legends placed below the axes and two-line titles inside the image
+        atomic_write(
+            path,
+            lambda tmp, ext=ext: fig.savefig(tmp, format=ext, dpi=dpi, bbox_inches="tight"),
+        )
         paths.append(path)
     plt.close(fig)
     return paths
