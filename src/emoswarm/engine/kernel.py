@@ -308,34 +308,79 @@ def initial_state(p: Params, key: uint64) -> State:
 
 # --------------------------------------------------------------------------- stages
 #
-# Each stage first takes the arrays it touches out of the State: reading a field of the tuple
-# inside a loop would take and drop a reference to its array at every access.
+# The stages take the arrays they touch as arguments, never the State, and are compiled as
+# functions of their own. Handing a tuple of arrays to a function, inlined or not, takes and
+# drops a reference to every array in it (NRT_incref/NRT_decref, an atomic operation each);
+# handing the State (26 arrays) down through inlined stages cost several hundred of these per
+# step, most of a step's time (perf: 60 % of a one-robot run). Numba prunes the references a
+# small separate function takes to its arguments, unless an exception path leaves it (hence
+# error_model="numpy" where a stage divides: its divisors are never zero). simulate_run takes
+# the arrays out of the State once per run.
 
 
 @njit(inline="always", cache=True)
 def listen_and_move(p: Params, s: State, key: uint64, step: int) -> None:
     """Stage 1: hear last step's invites, then take one step of random or directed search."""
-    if s.tally[T_INVITERS] > 0:
-        _bin_inviters(p, s)
-    move(p, s, key, step, 0, p.robots)
-
-
-@njit(inline="always", cache=True)
-def move(p: Params, s: State, key: uint64, step: int, lo: int, hi: int) -> None:
-    """Stage 1 for robots lo..hi-1, once the inviters are binned: listen, then move."""
-    x, y, behaviour, target_x, target_y = s.x, s.y, s.behaviour, s.target_x, s.target_y
     heard = s.tally[T_INVITERS] > 0
-    start, items = s.invite_start, s.invite_items
+    if heard:
+        _bin_inviters(
+            p,
+            s.x,
+            s.y,
+            s.inviting,
+            s.invite_reps,
+            s.graze_start,
+            s.graze_items,
+            s.invite_start,
+            s.invite_items,
+        )
+    move(
+        p,
+        s.x,
+        s.y,
+        s.behaviour,
+        s.target_x,
+        s.target_y,
+        heard,
+        s.invite_start,
+        s.invite_items,
+        key,
+        step,
+        0,
+        p.robots,
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def move(
+    p: Params,
+    x: np.ndarray,
+    y: np.ndarray,
+    behaviour: np.ndarray,
+    target_x: np.ndarray,
+    target_y: np.ndarray,
+    heard: bool,
+    start: np.ndarray,
+    items: np.ndarray,
+    key: uint64,
+    step: int,
+    lo: int,
+    hi: int,
+) -> None:
+    """Stage 1 for robots lo..hi-1, once the inviters are binned: listen, then move."""
     range2 = p.invite_range * p.invite_range
     l = p.step_length
+    commit = p.commit
+    nc = p.invite_cells
+    scale = nc / p.field_size
     hk = step_key(key, uint64(step))
     for i in range(lo, hi):
         b = behaviour[i]
         if b in (GRAZING, SHUT_DOWN):
             continue
-        j = _nearest_inviter(p, x, y, start, items, i, range2) if heard else -1
+        j = _nearest_inviter(nc, scale, x, y, start, items, i, range2) if heard else -1
         if j >= 0:
-            if b == DIRECTED_SEARCH and p.commit:
+            if b == DIRECTED_SEARCH and commit:
                 # A committed recruit switches only to a closer signal than its target.
                 dx = target_x[i] - x[i]
                 dy = target_y[i] - y[i]
@@ -349,7 +394,7 @@ def move(p: Params, s: State, key: uint64, step: int, lo: int, hi: int) -> None:
                 target_y[i] = y[j]
             behaviour[i] = DIRECTED_SEARCH
             b = DIRECTED_SEARCH
-        elif b == DIRECTED_SEARCH and not p.commit:
+        elif b == DIRECTED_SEARCH and not commit:
             behaviour[i] = RANDOM_SEARCH
             b = RANDOM_SEARCH
         if b == RANDOM_SEARCH:
@@ -369,7 +414,17 @@ def move(p: Params, s: State, key: uint64, step: int, lo: int, hi: int) -> None:
 
 
 @njit(cache=True)
-def _bin_inviters(p: Params, s: State) -> None:
+def _bin_inviters(
+    p: Params,
+    x: np.ndarray,
+    y: np.ndarray,
+    inviting: np.ndarray,
+    reps: np.ndarray,
+    graze_start: np.ndarray,
+    graze_items: np.ndarray,
+    invite_start: np.ndarray,
+    invite_items: np.ndarray,
+) -> None:
     """Last step's inviters into the grid, one per position: the lowest index of those there.
 
     Recruits stop exactly on their inviter's position, so inviters pile up on a few points of
@@ -377,10 +432,8 @@ def _bin_inviters(p: Params, s: State) -> None:
     the tie. Inviters graze, so they stay put while the others move; they are found by patch
     in the grazers' lists of the last graze stage (index order within a patch).
     """
-    x, y, inviting, reps = s.x, s.y, s.inviting, s.invite_reps
-    graze_start, graze_items = s.graze_start, s.graze_items
     n = 0
-    for k in range(s.prey_left.shape[0]):
+    for k in range(graze_start.shape[0] - 1):
         first = n
         for q in range(graze_start[k], graze_start[k + 1]):
             j = graze_items[q]
@@ -395,12 +448,13 @@ def _bin_inviters(p: Params, s: State) -> None:
             if not seen:
                 reps[n] = j
                 n += 1
-    bin_points(x, y, reps, n, p.invite_cells, p.field_size, s.invite_start, s.invite_items)
+    bin_points(x, y, reps, n, p.invite_cells, p.field_size, invite_start, invite_items)
 
 
 @njit(inline="always", cache=True)
 def _nearest_inviter(
-    p: Params,
+    nc: int,
+    scale: float,
     x: np.ndarray,
     y: np.ndarray,
     start: np.ndarray,
@@ -409,8 +463,6 @@ def _nearest_inviter(
     range2: float,
 ) -> int:
     """The nearest inviter within range (lowest index among equals), -1 if none is heard."""
-    nc = p.invite_cells
-    scale = nc / p.field_size
     cx = cell_of(x[i], scale, nc)
     cy = cell_of(y[i], scale, nc)
     best = -1
@@ -436,22 +488,42 @@ def detect(p: Params, s: State) -> None:
     It settles on the nearest such patch (lowest index among equals). A recruit that reached
     its target and found no prey goes back to random search.
     """
-    detect_robots(p, s, 0, p.robots)
-
-
-@njit(inline="always", cache=True)
-def detect_robots(p: Params, s: State, lo: int, hi: int) -> None:
-    """Stage 2 for robots lo..hi-1."""
-    x, y, behaviour, patch, target_x, target_y = (
+    detect_robots(
+        p,
         s.x,
         s.y,
         s.behaviour,
         s.patch,
         s.target_x,
         s.target_y,
+        s.prey_x,
+        s.prey_y,
+        s.prey_left,
+        s.patch_cell_start,
+        s.patch_cell_items,
+        0,
+        p.robots,
     )
-    prey_x, prey_y, prey_left = s.prey_x, s.prey_y, s.prey_left
-    start, items = s.patch_cell_start, s.patch_cell_items
+
+
+@njit(cache=True, error_model="numpy")
+def detect_robots(
+    p: Params,
+    x: np.ndarray,
+    y: np.ndarray,
+    behaviour: np.ndarray,
+    patch: np.ndarray,
+    target_x: np.ndarray,
+    target_y: np.ndarray,
+    prey_x: np.ndarray,
+    prey_y: np.ndarray,
+    prey_left: np.ndarray,
+    start: np.ndarray,
+    items: np.ndarray,
+    lo: int,
+    hi: int,
+) -> None:
+    """Stage 2 for robots lo..hi-1 (start/items: the patches that reach each cell)."""
     r2 = p.patch_radius * p.patch_radius
     nc = p.patch_cells
     scale = nc / p.field_size
@@ -479,41 +551,57 @@ def detect_robots(p: Params, s: State, lo: int, hi: int) -> None:
             behaviour[i] = RANDOM_SEARCH
 
 
-@njit(inline="always", cache=True)
-def graze(p: Params, s: State, key: uint64, step: int) -> None:
+@njit(cache=True)
+def graze(
+    p: Params,
+    behaviour: np.ndarray,
+    load: np.ndarray,
+    grazed: np.ndarray,
+    patch: np.ndarray,
+    prey_left: np.ndarray,
+    demand: np.ndarray,
+    tally: np.ndarray,
+    start: np.ndarray,
+    items: np.ndarray,
+    key: uint64,
+    step: int,
+) -> None:
     """Stage 3: settled robots remove prey at rate R_G until full; full robots shut down.
 
     Patch by patch, in index order. When the robots on a patch ask for more than it holds,
     they are served one at a time in a random order (graze.share = "random") or by robot
     index ("index"); otherwise each takes what it asks.
     """
-    behaviour, load, grazed, patch = s.behaviour, s.load, s.grazed, s.patch
-    prey_left, demand, tally = s.prey_left, s.demand, s.tally
-    start, items = s.graze_start, s.graze_items
-    _sort_grazers(p, behaviour, load, patch, grazed, demand, start, items)
+    rate = p.graze_rate
+    capacity = p.capacity
+    _sort_grazers(rate, capacity, behaviour, load, patch, grazed, demand, start, items)
     for k in range(prey_left.shape[0]):
         if start[k + 1] == start[k] or prey_left[k] <= 0.0:
             continue  # nobody here, or nothing left for those who settled
-        who = items[start[k] : start[k + 1]]
         if demand[k] > prey_left[k]:
-            _serve_contested(p, key, step, k, who, load, grazed, prey_left, tally)
+            _serve_contested(
+                p, key, step, k, items, start[k], start[k + 1], load, grazed, prey_left, tally
+            )
         else:
-            for i in who:
-                _take(load, grazed, prey_left, tally, i, k, min(p.graze_rate, p.capacity - load[i]))
-    for i in range(p.robots):
+            for q in range(start[k], start[k + 1]):
+                i = items[q]
+                _take(load, grazed, prey_left, tally, i, k, min(rate, capacity - load[i]))
+    exhausted_search = p.exhausted_search
+    for i in range(behaviour.shape[0]):
         if behaviour[i] != GRAZING:
             continue
-        if load[i] >= p.capacity:
+        if load[i] >= capacity:
             behaviour[i] = SHUT_DOWN
             tally[T_FULL] += 1.0
-        elif p.exhausted_search and not grazed[i] and prey_left[patch[i]] <= 0.0:
+        elif exhausted_search and not grazed[i] and prey_left[patch[i]] <= 0.0:
             behaviour[i] = RANDOM_SEARCH
             patch[i] = -1
 
 
-@njit(cache=True)
+@njit(inline="always", cache=True)
 def _sort_grazers(
-    p: Params,
+    rate: float,
+    capacity: float,
     behaviour: np.ndarray,
     load: np.ndarray,
     patch: np.ndarray,
@@ -523,18 +611,21 @@ def _sort_grazers(
     items: np.ndarray,
 ) -> None:
     """Grazing robots by patch (CSR start/items, index order), and what each patch is asked."""
-    demand[:] = 0.0
-    start[:] = 0
-    for i in range(p.robots):
+    patches = demand.shape[0]
+    for k in range(patches):
+        demand[k] = 0.0
+    for k in range(patches + 1):
+        start[k] = 0
+    robots = behaviour.shape[0]
+    for i in range(robots):
         grazed[i] = False
         if behaviour[i] == GRAZING:
             k = patch[i]
-            demand[k] += min(p.graze_rate, p.capacity - load[i])
+            demand[k] += min(rate, capacity - load[i])
             start[k + 1] += 1
-    patches = demand.shape[0]
     for k in range(patches):
         start[k + 1] += start[k]
-    for i in range(p.robots):
+    for i in range(robots):
         if behaviour[i] == GRAZING:
             k = patch[i]
             items[start[k]] = i
@@ -544,7 +635,7 @@ def _sort_grazers(
     start[0] = 0
 
 
-@njit(inline="always", cache=True)
+@njit(cache=True)
 def _take(
     load: np.ndarray,
     grazed: np.ndarray,
@@ -568,13 +659,16 @@ def _serve_contested(
     key: uint64,
     step: int,
     k: int,
-    who: np.ndarray,
+    items: np.ndarray,
+    a: int,
+    b: int,
     load: np.ndarray,
     grazed: np.ndarray,
     prey_left: np.ndarray,
     tally: np.ndarray,
 ) -> None:
-    """Serve the robots ``who`` settled on patch k (index order), in share order, until empty."""
+    """Serve the robots ``items[a:b]`` settled on patch k (index order), in share order, until empty."""
+    who = items[a:b]
     if p.share_random:
         order_key = np.empty(who.shape[0])
         for c in range(who.shape[0]):
@@ -600,43 +694,68 @@ def update_emotions(p: Params, s: State) -> None:
     Company is looked for among the robots that grazed on patch[i] or on a patch near it
     (State.near_*: centres within company_radius + 2 radii).
     """
-    update_robots(p, s, 0, p.robots)
-
-
-@njit(inline="always", cache=True)
-def update_robots(p: Params, s: State, lo: int, hi: int) -> None:
-    """Stage 4 for robots lo..hi-1."""
-    behaviour, grazed, hunger, loneliness = s.behaviour, s.grazed, s.hunger, s.loneliness
-    x, y, patch = s.x, s.y, s.patch
-    near_start, near_items, graze_start, graze_items = (
+    update_robots(
+        p,
+        s.behaviour,
+        s.grazed,
+        s.hunger,
+        s.loneliness,
+        s.x,
+        s.y,
+        s.patch,
         s.near_start,
         s.near_items,
         s.graze_start,
         s.graze_items,
+        0,
+        p.robots,
     )
+
+
+@njit(cache=True)
+def update_robots(
+    p: Params,
+    behaviour: np.ndarray,
+    grazed: np.ndarray,
+    hunger: np.ndarray,
+    loneliness: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    patch: np.ndarray,
+    near_start: np.ndarray,
+    near_items: np.ndarray,
+    graze_start: np.ndarray,
+    graze_items: np.ndarray,
+    lo: int,
+    hi: int,
+) -> None:
+    """Stage 4 for robots lo..hi-1."""
     c2 = p.company_radius * p.company_radius
+    count = p.company_count
+    h_up, h_down = p.hunger_up, p.hunger_down
+    l_up, l_down = p.loneliness_up, p.loneliness_down
     for i in range(lo, hi):
         if behaviour[i] == SHUT_DOWN:
             continue
         if grazed[i]:
-            h = hunger[i] - p.hunger_down
+            h = hunger[i] - h_down
             k = patch[i]
             if _in_company(
-                p, x, y, grazed, near_start, near_items, graze_start, graze_items, i, k, c2
+                count, x, y, grazed, near_start, near_items, graze_start, graze_items, i, k, c2
             ):
-                lv = loneliness[i] - p.loneliness_down
+                lv = loneliness[i] - l_down
             else:
-                lv = loneliness[i] + p.loneliness_up
+                lv = loneliness[i] + l_up
         else:
-            h = hunger[i] + p.hunger_up
-            lv = loneliness[i] + p.loneliness_up
+            h = hunger[i] + h_up
+            lv = loneliness[i] + l_up
         hunger[i] = min(100.0, max(1.0, h))
         loneliness[i] = min(100.0, max(1.0, lv))
 
 
 @njit(inline="always", cache=True)
 def _in_company(
-    p: Params,
+    company_count: int,
     x: np.ndarray,
     y: np.ndarray,
     grazed: np.ndarray,
@@ -659,39 +778,54 @@ def _in_company(
                 dy = y[j] - y[i]
                 if dx * dx + dy * dy <= c2:
                     company += 1
-                    if company >= p.company_count:
+                    if company >= company_count:
                         return True
     return False
 
 
 @njit(inline="always", cache=True)
-def emotional_state(p: Params, hunger: float, loneliness: float) -> int:
+def emotional_state(
+    boundary_high: bool,
+    hunger_threshold: float,
+    loneliness_threshold: float,
+    hunger: float,
+    loneliness: float,
+) -> int:
     """0..3 = HL-LL, HL-LH, HH-LL, HH-LH (bit 2 * hunger_high + loneliness_high)."""
-    if p.boundary_high:
-        hh = hunger >= p.hunger_threshold
-        lh = loneliness >= p.loneliness_threshold
+    if boundary_high:
+        hh = hunger >= hunger_threshold
+        lh = loneliness >= loneliness_threshold
     else:
-        hh = hunger > p.hunger_threshold
-        lh = loneliness > p.loneliness_threshold
+        hh = hunger > hunger_threshold
+        lh = loneliness > loneliness_threshold
     return 2 * int(hh) + int(lh)
 
 
-@njit(inline="always", cache=True)
-def decide_invites(p: Params, s: State) -> None:
+@njit(cache=True)
+def decide_invites(
+    p: Params,
+    grazed: np.ndarray,
+    behaviour: np.ndarray,
+    hunger: np.ndarray,
+    loneliness: np.ndarray,
+    inviting: np.ndarray,
+    inviters: np.ndarray,
+    tally: np.ndarray,
+) -> None:
     """Stage 5: a robot that grazed this step and is not full invites in its heuristic's states."""
-    grazed, behaviour, hunger, loneliness = s.grazed, s.behaviour, s.hunger, s.loneliness
-    inviting, inviters = s.inviting, s.inviters
+    mask = p.invite_mask
+    high, h_thr, l_thr = p.boundary_high, p.hunger_threshold, p.loneliness_threshold
     n_inv = 0
-    for i in range(p.robots):
+    for i in range(behaviour.shape[0]):
         inv = False
         if grazed[i] and behaviour[i] == GRAZING:
-            inv = (p.invite_mask >> emotional_state(p, hunger[i], loneliness[i])) & 1 == 1
+            inv = (mask >> emotional_state(high, h_thr, l_thr, hunger[i], loneliness[i])) & 1 == 1
         inviting[i] = inv
         if inv:
             inviters[n_inv] = i
             n_inv += 1
-    s.tally[T_INVITERS] = n_inv
-    s.tally[T_INVITE_STEPS] += n_inv
+    tally[T_INVITERS] = n_inv
+    tally[T_INVITE_STEPS] += n_inv
 
 
 @njit(inline="always", cache=True)
@@ -699,9 +833,24 @@ def step(p: Params, s: State, key: uint64, t: int) -> None:
     """One time step t (0-based) of one run."""
     listen_and_move(p, s, key, t)
     detect(p, s)
-    graze(p, s, key, t)
+    graze(
+        p,
+        s.behaviour,
+        s.load,
+        s.grazed,
+        s.patch,
+        s.prey_left,
+        s.demand,
+        s.tally,
+        s.graze_start,
+        s.graze_items,
+        key,
+        t,
+    )
     update_emotions(p, s)
-    decide_invites(p, s)
+    decide_invites(
+        p, s.grazed, s.behaviour, s.hunger, s.loneliness, s.inviting, s.inviters, s.tally
+    )
 
 
 # --------------------------------------------------------------------------- runs
@@ -745,10 +894,91 @@ def simulate_run(
         _snapshot(s, rec, 0)
         rec[8][0] = s.prey_x
         rec[9][0] = s.prey_y
+    # The stages of :func:`step`, with the State's arrays taken out once for the whole run.
+    x, y, behaviour, hunger, loneliness, load = (
+        s.x,
+        s.y,
+        s.behaviour,
+        s.hunger,
+        s.loneliness,
+        s.load,
+    )
+    target_x, target_y, patch, grazed, inviting, inviters = (
+        s.target_x,
+        s.target_y,
+        s.patch,
+        s.grazed,
+        s.inviting,
+        s.inviters,
+    )
+    prey_x, prey_y, prey_left, demand, tally = s.prey_x, s.prey_y, s.prey_left, s.demand, s.tally
+    patch_start, patch_items, near_start, near_items = (
+        s.patch_cell_start,
+        s.patch_cell_items,
+        s.near_start,
+        s.near_items,
+    )
+    invite_start, invite_items, invite_reps = s.invite_start, s.invite_items, s.invite_reps
+    graze_start, graze_items = s.graze_start, s.graze_items
+    n = p.robots
     for t in range(p.steps):
-        step(p, s, key, t)
-        curve[t] = s.tally[T_REMOVED]
-        if steps_to_half < 0 and s.tally[T_REMOVED] >= half:
+        heard = tally[T_INVITERS] > 0
+        if heard:
+            _bin_inviters(
+                p, x, y, inviting, invite_reps, graze_start, graze_items, invite_start, invite_items
+            )
+        move(
+            p, x, y, behaviour, target_x, target_y, heard, invite_start, invite_items, key, t, 0, n
+        )
+        detect_robots(
+            p,
+            x,
+            y,
+            behaviour,
+            patch,
+            target_x,
+            target_y,
+            prey_x,
+            prey_y,
+            prey_left,
+            patch_start,
+            patch_items,
+            0,
+            n,
+        )
+        graze(
+            p,
+            behaviour,
+            load,
+            grazed,
+            patch,
+            prey_left,
+            demand,
+            tally,
+            graze_start,
+            graze_items,
+            key,
+            t,
+        )
+        update_robots(
+            p,
+            behaviour,
+            grazed,
+            hunger,
+            loneliness,
+            x,
+            y,
+            patch,
+            near_start,
+            near_items,
+            graze_start,
+            graze_items,
+            0,
+            n,
+        )
+        decide_invites(p, grazed, behaviour, hunger, loneliness, inviting, inviters, tally)
+        curve[t] = tally[T_REMOVED]
+        if steps_to_half < 0 and tally[T_REMOVED] >= half:
             steps_to_half = t + 1.0
         if record:
             _snapshot(s, rec, t + 1)
@@ -781,16 +1011,86 @@ def swarm_step(p: Params, s: State, key: uint64, t: int, chunks: int) -> None:
     list of inviters stay sequential.
     """
     n = p.robots
-    if s.tally[T_INVITERS] > 0:
-        _bin_inviters(p, s)
+    heard = s.tally[T_INVITERS] > 0
+    if heard:
+        _bin_inviters(
+            p,
+            s.x,
+            s.y,
+            s.inviting,
+            s.invite_reps,
+            s.graze_start,
+            s.graze_items,
+            s.invite_start,
+            s.invite_items,
+        )
     for c in prange(chunks):
-        move(p, s, key, t, c * n // chunks, (c + 1) * n // chunks)
+        move(
+            p,
+            s.x,
+            s.y,
+            s.behaviour,
+            s.target_x,
+            s.target_y,
+            heard,
+            s.invite_start,
+            s.invite_items,
+            key,
+            t,
+            c * n // chunks,
+            (c + 1) * n // chunks,
+        )
     for c in prange(chunks):
-        detect_robots(p, s, c * n // chunks, (c + 1) * n // chunks)
-    graze(p, s, key, t)
+        detect_robots(
+            p,
+            s.x,
+            s.y,
+            s.behaviour,
+            s.patch,
+            s.target_x,
+            s.target_y,
+            s.prey_x,
+            s.prey_y,
+            s.prey_left,
+            s.patch_cell_start,
+            s.patch_cell_items,
+            c * n // chunks,
+            (c + 1) * n // chunks,
+        )
+    graze(
+        p,
+        s.behaviour,
+        s.load,
+        s.grazed,
+        s.patch,
+        s.prey_left,
+        s.demand,
+        s.tally,
+        s.graze_start,
+        s.graze_items,
+        key,
+        t,
+    )
     for c in prange(chunks):
-        update_robots(p, s, c * n // chunks, (c + 1) * n // chunks)
-    decide_invites(p, s)
+        update_robots(
+            p,
+            s.behaviour,
+            s.grazed,
+            s.hunger,
+            s.loneliness,
+            s.x,
+            s.y,
+            s.patch,
+            s.near_start,
+            s.near_items,
+            s.graze_start,
+            s.graze_items,
+            c * n // chunks,
+            (c + 1) * n // chunks,
+        )
+    decide_invites(
+        p, s.grazed, s.behaviour, s.hunger, s.loneliness, s.inviting, s.inviters, s.tally
+    )
 
 
 @njit(cache=True)
