@@ -585,7 +585,9 @@ def graze(
         else:
             for q in range(start[k], start[k + 1]):
                 i = items[q]
-                _take(load, grazed, prey_left, tally, i, k, min(rate, capacity - load[i]))
+                want = min(rate, capacity - load[i])
+                if want > 0.0:
+                    _take(load, grazed, prey_left, tally, i, k, want)
     exhausted_search = p.exhausted_search
     for i in range(behaviour.shape[0]):
         if behaviour[i] != GRAZING:
@@ -645,12 +647,12 @@ def _take(
     k: int,
     amount: float,
 ) -> None:
-    if amount > 0.0:
-        load[i] += amount
-        prey_left[k] -= amount
-        tally[T_REMOVED] += amount
-        tally[T_GRAZE_STEPS] += 1.0
-        grazed[i] = True
+    """Robot i removes ``amount`` > 0 from patch k (no branch: Numba prunes its references)."""
+    load[i] += amount
+    prey_left[k] -= amount
+    tally[T_REMOVED] += amount
+    tally[T_GRAZE_STEPS] += 1.0
+    grazed[i] = True
 
 
 @njit(cache=True)
@@ -679,7 +681,8 @@ def _serve_contested(
     for q in order:
         i = who[q]
         want = min(p.graze_rate, p.capacity - load[i], prey_left[k])
-        _take(load, grazed, prey_left, tally, i, k, want)
+        if want > 0.0:
+            _take(load, grazed, prey_left, tally, i, k, want)
 
 
 @njit(inline="always", cache=True)
