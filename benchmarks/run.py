@@ -311,23 +311,24 @@ def report(m: dict, floor: dict, mesa: dict, scale: list[dict], quick: bool) -> 
     return "\n".join(lines)
 
 
-# Not measured by this script: from sampling the kernel with gdb (interrupts of a long run of
-# 60-robot runs on one thread, Dec 2026) and counting NRT_incref hits.
+# Not measured by this script: from perf and gdb samples of long runs on one thread (Dec 2026).
 WHERE_THE_TIME_GOES = [
     "## Where the remaining time goes",
     "",
-    "Sampled with gdb on one thread (not re-measured by this script). For the paper's 60 "
-    "robots: some 40 % in libm's sincos for the random-walk headings, which is the floor's "
-    "own cost; some 20 % in Numba's reference counting of the State's arrays (about 85 atomic "
-    "increments and as many decrements per step, where a stage takes its arrays out of the "
-    "state tuple); the rest in the five stages' loops over the robots. For one swarm of 1e6 "
-    "robots the State (86 B per robot) no longer fits in cache and each stage streams it, "
-    "which is where the rise from 22 to 48 ns per robot-step comes from. The Mesa goal "
-    "(1000x) is out of reach of any kernel that draws a heading with libm: the float64 floor "
-    "itself (some 28 ns per robot-step on one core) is only about 100 times faster per core than the Mesa model. The parallel step for "
-    "one big swarm (kernel.swarm_step, used from 200 000 robots when a batch has fewer runs "
-    "than threads) lost to one thread on this shared machine (three barriers per step), so "
-    "the scale table is measured on one thread.",
+    "Profiled with perf on one thread (not re-measured by this script). For the paper's 60 "
+    "robots most of the time is libm's sincos for the random-walk headings, the floor's own "
+    "cost, and the stages' loops over the robots. A fixed cost per step remains, about 210 ns "
+    "per step per core (a one-robot swarm that never finds prey), down from about 1000 ns: "
+    "it was Numba's atomic reference counting (NRT_incref / NRT_decref, found by matching "
+    "perf's hot addresses to those functions), which the stages now avoid by taking their "
+    "arrays as arguments and compiling as functions of their own; the graze stage keeps some "
+    "12 reference pairs per step. For one swarm of 1e6 robots the State (86 B per robot) no "
+    "longer fits in cache and each stage streams it, which is where the rise in ns per "
+    "robot-step with N comes from. The Mesa goal (1000x) is out of reach of any kernel that "
+    "draws a heading with libm: the float64 floor itself is only about 100 times faster per "
+    "core than the Mesa model. The parallel step for one big swarm (kernel.swarm_step, used "
+    "from 200 000 robots when a batch has fewer runs than threads) gains little on a shared "
+    "machine (three barriers per step), so the scale table is measured on one thread.",
     "",
 ]
 
