@@ -10,8 +10,8 @@ import pytest
 PACKAGE = Path(__file__).parents[1] / "src" / "emoswarm"
 CORE = ["config.py", "heuristics.py", "simulate.py", "engine"]
 OUTER = {
-    "experiment", "store", "stats", "plots", "report", "claims", "viewer", "sweep",
-    "sweep_plots", "cli",
+    "store", "viewer", "sweep",
+    "study", "cli", "tune", "explore",
 }  # fmt: skip
 
 
@@ -45,3 +45,12 @@ def test_every_module_says_what_it_owns():
     for path in PACKAGE.rglob("*.py"):
         doc = ast.get_docstring(ast.parse(path.read_text(encoding="utf-8")))
         assert doc and len(doc) > 20, f"{path.relative_to(PACKAGE)} has no module docstring"
+
+
+def test_the_layout_shows_the_architecture():
+    """The core and the store at the top; every outer part is a package of its own."""
+    top = {p.stem for p in PACKAGE.glob("*.py")}
+    assert top == {"__init__", "config", "heuristics", "simulate", "store"}
+    packages = {p.parent.name for p in PACKAGE.glob("*/__init__.py")}
+    assert {"engine", "study", "sweep", "viewer", "cli"} <= packages
+    assert packages - {"engine"} <= OUTER

@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from emoswarm.claims import CLAIMS, evaluate_claims
+from emoswarm.study.claims import CLAIMS, evaluate_claims
 
 N = 500
 

@@ -7,9 +7,9 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from emoswarm import experiment
 from emoswarm.config import ConfigError
-from emoswarm.experiment import READINGS, Study, StudyMismatch, run_study, sensitivity_studies
+from emoswarm.study import experiment
+from emoswarm.study.experiment import READINGS, Study, StudyMismatch, run_study, sensitivity_studies
 
 SMALL = {"steps": 120}
 

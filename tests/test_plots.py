@@ -9,9 +9,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from emoswarm import plots
-from emoswarm.claims import CLAIMS
-from emoswarm.experiment import CellCurve
+from emoswarm.study import plots
+from emoswarm.study.claims import CLAIMS
+from emoswarm.study.experiment import CellCurve
 
 
 @pytest.fixture(scope="module")

@@ -10,11 +10,11 @@ import pandas as pd
 import pytest
 from click.testing import CliRunner
 
-from emoswarm.claims import evaluate_claims
 from emoswarm.cli import main
-from emoswarm.experiment import READINGS, Study
-from emoswarm.report import Report, fmt, render_html, render_markdown, reproduce
-from emoswarm.stats import cell_statistics
+from emoswarm.study.claims import evaluate_claims
+from emoswarm.study.experiment import READINGS, Study
+from emoswarm.study.report import Report, fmt, render_html, render_markdown, reproduce
+from emoswarm.study.stats import cell_statistics
 
 ARGS = ["reproduce", "--runs", "20", "--set", "steps=200", "--seed", "5", "--no-progress"]
 FIGURES = ("release", "removed", "nu", "curve", "cost-income")

@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from emoswarm.stats import (
+from emoswarm.study.stats import (
     bootstrap_ci,
     bootstrap_two_sample_ci,
     cell_statistics,

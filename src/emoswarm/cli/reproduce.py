@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 
 from emoswarm.cli.common import parse_sets, seed_option, set_option
-from emoswarm.experiment import Study
+from emoswarm.study.experiment import Study
 
 
 @click.command()
@@ -51,8 +51,8 @@ def reproduce(
     Resumable: finished (case, heuristic) cells in --out are kept, and a study interrupted
     at any point and started again ends identical to one run straight through.
     """
-    from emoswarm.report import claims_text, sensitivity_table
-    from emoswarm.report import reproduce as run_reproduction
+    from emoswarm.study.report import claims_text, sensitivity_table
+    from emoswarm.study.report import reproduce as run_reproduction
 
     study = Study(runs=runs, seed=seed, overrides=parse_sets(sets))
     words = ["emoswarm", "reproduce", "--runs", str(runs), "--seed", str(seed), "--out", str(out)]

@@ -20,8 +20,8 @@ from emoswarm.cli.common import (
 from emoswarm.config import ConfigError, list_scenarios
 from emoswarm.heuristics import ALIASES, BUILTIN, STATES
 from emoswarm.simulate import resolve, simulate_result
-from emoswarm.stats import summarize
 from emoswarm.store import save_record, write_table, write_toml
+from emoswarm.study.stats import summarize
 
 
 def format_summary(summary: pd.DataFrame) -> str:

@@ -1,7 +1,7 @@
 """The reproduction report: statistics, claims, figures and sensitivity, as Markdown and HTML.
 
-:func:`reproduce` runs the study (:mod:`emoswarm.experiment`), reads every number it reports
-back from ``DIR/runs.parquet``, draws the figures (:mod:`emoswarm.plots`) and writes
+:func:`reproduce` runs the study (:mod:`emoswarm.study.experiment`), reads every number it reports
+back from ``DIR/runs.parquet``, draws the figures (:mod:`emoswarm.study.plots`) and writes
 ``DIR/report.md`` and ``DIR/report.html`` (one self-contained file, figures inline). The report
 is assembled once as a list of blocks (headings, paragraphs, tables, figures), then rendered
 to each format, so the two always say the same.
@@ -21,9 +21,11 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from emoswarm import plots
-from emoswarm.claims import CLAIMS, ClaimResult, claims_frame, evaluate_claims
-from emoswarm.experiment import (
+from emoswarm.simulate import simulate_result
+from emoswarm.store import read_table, write_table, write_text
+from emoswarm.study import plots
+from emoswarm.study.claims import CLAIMS, ClaimResult, claims_frame, evaluate_claims
+from emoswarm.study.experiment import (
     READINGS,
     Reading,
     Study,
@@ -32,9 +34,7 @@ from emoswarm.experiment import (
     run_study,
     sensitivity_studies,
 )
-from emoswarm.simulate import simulate_result
-from emoswarm.stats import cell_statistics, pairwise_tests
-from emoswarm.store import read_table, write_table, write_text
+from emoswarm.study.stats import cell_statistics, pairwise_tests
 
 __all__ = ["Report", "reproduce", "render_html", "render_markdown"]
 

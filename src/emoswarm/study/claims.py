@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import pandas as pd
 
-from emoswarm.stats import HALF, bootstrap_two_sample_ci, count_ci
+from emoswarm.study.stats import HALF, bootstrap_two_sample_ci, count_ci
 
 __all__ = ["CLAIMS", "Claim", "ClaimResult", "evaluate_claims"]
 

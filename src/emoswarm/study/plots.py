@@ -31,7 +31,7 @@ from matplotlib.patches import Circle, Rectangle  # noqa: E402
 from matplotlib.ticker import NullFormatter  # noqa: E402
 from scipy import stats  # noqa: E402
 
-from emoswarm.stats import HALF  # noqa: E402
+from emoswarm.study.stats import HALF  # noqa: E402
 
 __all__ = [
     "STYLE",
@@ -211,7 +211,7 @@ def curve_figure(curves: Mapping[tuple[str, str], object], confidence: float = 0
     """Mean % removed against time step with the 95 % CI of the mean as a band.
 
     ``curves`` maps (scenario, heuristic) to an object with ``mean``, ``sd`` and ``runs``
-    (:class:`emoswarm.experiment.CellCurve`).
+    (:class:`emoswarm.study.experiment.CellCurve`).
     """
     scenarios = list(dict.fromkeys(s for s, _ in curves))
     heuristics = list(dict.fromkeys(h for _, h in curves))
@@ -311,7 +311,7 @@ def sensitivity_figure(frame: pd.DataFrame, claims: Sequence) -> Figure:
     """Per claim, the figure its criterion is applied to, per reading, with its 95 % CI.
 
     ``frame`` has columns ``reading``, ``claim``, ``held``, ``value``, ``ci_low``,
-    ``ci_high``; ``claims`` the :class:`emoswarm.claims.Claim` objects (unit, bounds).
+    ``ci_high``; ``claims`` the :class:`emoswarm.study.claims.Claim` objects (unit, bounds).
     """
     readings = list(dict.fromkeys(frame["reading"]))
     fig, axes = plt.subplots(1, len(claims), figsize=(2.7 * len(claims) + 2.0,

@@ -1,0 +1,188 @@
+"""Running a sweep: each missing chunk of a plan as a task, in-process or on a Dask cluster.
+
+A finished chunk is written atomically by the client as it arrives, so an interrupted sweep
+resumes where it stopped (see :mod:`emoswarm.sweep.plan` for the chunks and the folder).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from emoswarm.config import Config, ConfigError
+from emoswarm.heuristics import Heuristic
+from emoswarm.simulate import simulate
+from emoswarm.store import write_table
+from emoswarm.sweep.plan import SUMMARY_FILE, Chunk, SweepPlan, chunk_path, prepare_out, write_plan
+from emoswarm.sweep.summary import read_runs, summarize_sweep
+
+#: How long to keep trying to reach a --scheduler before giving up [seconds].
+CONNECT_TIMEOUT = 20.0
+
+
+# --------------------------------------------------------------------------- computing
+
+
+def compute_chunk(
+    config: Config, heuristic: Heuristic, seed: int, first: int, last: int
+) -> pd.DataFrame:
+    """One chunk's run table (runs first..last), on one thread: what a Dask task runs."""
+    return simulate(config, heuristic, runs=range(first, last + 1), seed=seed, threads=1)
+
+
+def chunk_table(plan: SweepPlan, chunk: Chunk, table: pd.DataFrame) -> pd.DataFrame:
+    """A chunk's run table with the point's index and parameters in front."""
+    row = plan.params.iloc[chunk.point]
+    front = pd.DataFrame(
+        {
+            col: pd.Series([row[col]] * len(table), dtype=plan.params[col].dtype)
+            for col in plan.params
+        }
+    )
+    return pd.concat([front, table.reset_index(drop=True)], axis=1)
+
+
+@dataclass
+class SweepReport:
+    """What a call of :func:`run_sweep` did."""
+
+    out: Path
+    chunks: int
+    already_done: int
+    computed: list[str] = field(default_factory=list)
+    resumed: bool = False
+    dashboard: str | None = None
+    summary: pd.DataFrame | None = None
+    plots: list[Path] = field(default_factory=list)
+
+
+def _local_cluster(workers: int | None) -> Any:
+    from distributed import LocalCluster
+
+    n = workers or len(os.sched_getaffinity(0))
+    return LocalCluster(
+        n_workers=n,
+        threads_per_worker=1,  # one run-chunk per core; Numba also runs on one thread per task
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address="127.0.0.1:0",
+        # No NUMBA_NUM_THREADS here: the Nanny's env reaches Numba after its thread pool
+        # started, and a compile then fails; compute_chunk caps Numba at one thread instead.
+    )
+
+
+def _dashboard(client: Any) -> str | None:
+    """The dashboard's address, or None when the scheduler serves none."""
+    try:
+        return client.dashboard_link
+    except (KeyError, AttributeError):
+        return None
+
+
+def _connect(scheduler: str) -> Any:
+    from distributed import Client
+
+    try:
+        if scheduler.endswith(".json") and Path(scheduler).is_file():
+            return Client(scheduler_file=scheduler, timeout=CONNECT_TIMEOUT)
+        return Client(scheduler, timeout=CONNECT_TIMEOUT)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise ConfigError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+
+
+def run_sweep(
+    plan: SweepPlan,
+    out: Path | str,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    client: Any = None,
+    progress: bool = True,
+    plots: bool = True,
+    echo: Callable[[str], None] = print,
+) -> SweepReport:
+    """Compute the missing chunks of a sweep into ``out``, then its summary and plots.
+
+    Without ``scheduler`` or ``client`` a Dask ``LocalCluster`` is started (``workers``
+    processes, default one per core, one thread each) and closed at the end.
+    """
+    out = Path(out)
+    plan, resumed = prepare_out(plan, out)
+    done = {c.name for c in plan.chunks if chunk_path(out, c).is_file()}
+    todo = [c for c in plan.chunks if c.name not in done]
+    report = SweepReport(out, len(plan.chunks), len(done), resumed=resumed)
+    if resumed:
+        echo(
+            f"resuming {out}: {len(done)} of {len(plan.chunks)} chunks done, {len(todo)} to compute"
+        )
+    if todo:
+        own_cluster = None
+        if client is None:
+            if scheduler is not None:
+                client = _connect(scheduler)
+            else:
+                from distributed import Client
+
+                own_cluster = _local_cluster(workers)
+                client = Client(own_cluster)
+            own_client = True
+        else:
+            own_client = False
+        try:
+            report.dashboard = _dashboard(client)
+            if report.dashboard:
+                note = "" if importlib.util.find_spec("bokeh") else " (it needs bokeh installed)"
+                echo(f"dask dashboard: {report.dashboard}{note}")
+            if not resumed:
+                write_plan(plan, out)
+            report.computed = _compute(plan, out, todo, client, progress, len(done))
+        finally:
+            if own_client:
+                client.close()
+            if own_cluster is not None:
+                own_cluster.close()
+    elif not resumed:
+        write_plan(plan, out)
+    table = read_runs(out, plan)
+    report.summary = summarize_sweep(table, plan)
+    write_table(report.summary, out / SUMMARY_FILE)
+    if plots:
+        from emoswarm.sweep.plots import plot_sweep
+
+        report.plots = plot_sweep(report.summary, plan.keys, out / "plots")
+    return report
+
+
+def _compute(
+    plan: SweepPlan, out: Path, todo: list[Chunk], client: Any, progress: bool, done: int
+) -> list[str]:
+    from distributed import as_completed
+    from tqdm.auto import tqdm
+
+    token = uuid.uuid4().hex[:8]  # a restarted client must not collide with its old tasks
+    futures = []
+    chunks = {}
+    for c in todo:
+        config, h = plan.cells[(c.point, c.heuristic)]
+        fut = client.submit(
+            compute_chunk, config, h, plan.seed, c.first, c.last, key=f"emoswarm-{token}-{c.name}"
+        )
+        futures.append(fut)
+        chunks[fut.key] = c
+    computed = []
+    with tqdm(
+        total=len(plan.chunks), initial=done, unit="chunk", desc="sweep", disable=not progress
+    ) as bar:
+        for fut in as_completed(futures):
+            chunk = chunks[fut.key]
+            write_table(chunk_table(plan, chunk, fut.result()), chunk_path(out, chunk))
+            fut.release()
+            computed.append(chunk.name)
+            bar.update(1)
+    return computed
