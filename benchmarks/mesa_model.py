@@ -163,7 +163,7 @@ class SwarmModel(mesa.Model):
 
     def _release(self) -> list[Robot]:
         cfg = self.config
-        n, points = cfg.robots.count, cfg.release.points
+        n, points = cfg.robots.count, cfg.release_points
         robots = []
         for i in range(n):
             x, y = points[i * len(points) // n]

@@ -28,7 +28,7 @@ def test_a_study_writes_every_cell_and_the_concatenation(tmp_path: Path) -> None
     assert len(res.computed) == 6
     for s, h in small().cells():
         assert (tmp_path / "cells" / f"{s}__{h}.parquet").is_file()
-        assert (tmp_path / "cells" / f"{s}__{h}.npz").is_file()
+        assert (tmp_path / "curves" / f"{s}__{h}.npz").is_file()
         curve = res.curves[(s, h)]
         assert curve.mean.shape == (120,) and curve.runs == 6
         # the curve ends at the cell's mean % removed
@@ -36,6 +36,8 @@ def test_a_study_writes_every_cell_and_the_concatenation(tmp_path: Path) -> None
         assert curve.mean[-1] == pytest.approx(cell["removed_pct"].mean(), abs=1e-3)
     on_disk = pd.read_parquet(tmp_path / "runs.parquet")
     pd.testing.assert_frame_equal(on_disk, res.table)
+    # cells/ holds Parquet only, so it reads as one dataset (the curves sit in curves/)
+    assert len(pd.read_parquet(tmp_path / "cells")) == len(res.table)
     assert list(on_disk.groupby(["scenario", "heuristic"], sort=False).size()) == [6] * 6
 
 

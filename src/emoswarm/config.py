@@ -9,14 +9,24 @@ MODEL.md) is a named option here, never a constant in the kernel.
 
 from __future__ import annotations
 
+import math
 import tomllib
+import warnings
 from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 __all__ = [
+    "CORNERS",
     "Config",
     "ConfigError",
     "apply_overrides",
@@ -30,8 +40,13 @@ class ConfigError(ValueError):
     """A configuration that cannot be used: names the key, the value and what is allowed."""
 
 
+def _finite(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # No key of the model has a meaning for infinity or NaN: every float must be finite.
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class FieldConfig(_Section):
@@ -45,18 +60,80 @@ class RobotsConfig(_Section):
     graze_rate: float = Field(1.0, gt=0, description="grazing rate R_G [prey units/step]")
 
 
+#: Named release points, as fractions of the field's edge: they follow ``field.size``.
+CORNERS: dict[str, tuple[float, float]] = {
+    "lower-left": (0.0, 0.0),
+    "lower-right": (1.0, 0.0),
+    "upper-right": (1.0, 1.0),
+    "upper-left": (0.0, 1.0),
+    "centre": (0.5, 0.5),
+}
+
+Corner = Literal["lower-left", "lower-right", "upper-right", "upper-left", "centre"]
+
+
+class FractionPoint(_Section):
+    """A release point as fractions of the field's edge: ``{ fraction = [0.5, 0.25] }``."""
+
+    fraction: tuple[float, float] = Field(
+        description="[x, y] as fractions of field.size (0 = the lower or left edge, 1 = the "
+        "upper or right edge)"
+    )
+
+
+ReleasePoint = tuple[float, float] | Corner | FractionPoint
+
+
 class ReleaseConfig(_Section):
-    points: list[tuple[float, float]] = Field(
-        default_factory=lambda: [(0.0, 0.0), (40.0, 40.0)],
+    points: list[ReleasePoint] = Field(
+        default_factory=lambda: ["lower-left", "upper-right"],
         min_length=1,
-        description="release points [x, y]; robots are split evenly among them in order",
+        description="release points, robots split evenly among them in order; each is a "
+        "corner name (lower-left, lower-right, upper-right, upper-left, centre: it follows "
+        "field.size), { fraction = [fx, fy] } of field.size, or absolute [x, y] [length units]",
     )
     scatter: float = Field(
         0.0,
         ge=0,
         description="robots start uniformly within this radius of their release point "
-        "(0 = exactly at the point)",
+        "(0 = exactly at the point) [length units]",
     )
+
+    @field_validator("points", mode="before")
+    @classmethod
+    def _point_shapes(cls, value: Any) -> Any:
+        """One clear message per bad point, instead of one per member of the union."""
+        if not isinstance(value, list | tuple):
+            return value
+        allowed = f"a corner name ({', '.join(CORNERS)}), [x, y] or {{ fraction = [fx, fy] }}"
+        for i, point in enumerate(value):
+            if isinstance(point, str):
+                if point not in CORNERS:
+                    raise ValueError(
+                        f"point {i} = {point!r} is not a corner name; allowed: {allowed}"
+                    )
+                continue
+            pair = point.get("fraction") if isinstance(point, dict) else point
+            if isinstance(point, dict) and set(point) != {"fraction"}:
+                raise ValueError(f"point {i} = {point!r}: a table takes only the key 'fraction'")
+            if not (isinstance(pair, list | tuple) and len(pair) == 2 and all(map(_finite, pair))):
+                raise ValueError(
+                    f"point {i} = {point!r}: expected {allowed}, with two finite numbers"
+                )
+        return value
+
+    def resolve(self, size: float) -> list[tuple[float, float]]:
+        """The release points as absolute [x, y] in a field of edge ``size``."""
+        out = []
+        for point in self.points:
+            if isinstance(point, str):
+                fx, fy = CORNERS[point]
+                out.append((fx * size, fy * size))
+            elif isinstance(point, FractionPoint):
+                out.append((point.fraction[0] * size, point.fraction[1] * size))
+            else:
+                out.append((float(point[0]), float(point[1])))
+        return out
 
 
 class PatchGroup(_Section):
@@ -154,6 +231,24 @@ class Config(_Section):
                 f"{self.field.size} (needs 2 * radius <= size, or prey.inside = false)"
             )
         return self
+
+    @model_validator(mode="after")
+    def _release_inside(self) -> Config:
+        size = self.field.size
+        for i, (x, y) in enumerate(self.release_points):
+            if not (0.0 <= x <= size and 0.0 <= y <= size):
+                warnings.warn(
+                    f"release.points[{i}] = {self.release.points[i]!r} is at ({x:g}, {y:g}), "
+                    f"outside the field [0, {size:g}] x [0, {size:g}]",
+                    UserWarning,
+                    stacklevel=2,
+                )
+        return self
+
+    @property
+    def release_points(self) -> list[tuple[float, float]]:
+        """The release points as absolute [x, y] (named corners follow ``field.size``)."""
+        return self.release.resolve(self.field.size)
 
     @property
     def prey_total(self) -> float:
@@ -308,6 +403,13 @@ def format_validation_error(exc: ValidationError, source: str, model: Any = None
                 allowed = "known keys here: " + ", ".join(model.model_fields)
             lines.append(f"  key '{key}': unknown key; {allowed}")
             continue
+        if err.get("type") == "missing":
+            # the input is the whole enclosing table: name the key, not the table
+            allowed = _allowed(loc, model)
+            lines.append(
+                f"  key '{key}': required, but missing" + (f" ({allowed})" if allowed else "")
+            )
+            continue
         value = err.get("input")
         allowed = _allowed(loc, model)
         line = f"  key '{key}' = {value!r}: {msg}"
@@ -340,3 +442,99 @@ def load_scenario(
     if overrides:
         data = apply_overrides(data, overrides)
     return _validate(data, source=f"scenario '{scenario}'")
+
+
+# --------------------------------------------------------------------------- annotated TOML
+
+
+def _toml_value(value: Any) -> str:
+    """One value in inline TOML syntax (arrays and tables on one line)."""
+    import tomli_w
+
+    if isinstance(value, BaseModel):
+        value = value.model_dump(mode="json")
+    if isinstance(value, frozenset | set):
+        value = sorted(value)
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        inner = ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items())
+        return "{ " + inner + " }" if inner else "{}"
+    return tomli_w.dumps({"v": value}).split("=", 1)[1].strip()
+
+
+def _choices(annotation: Any) -> list[Any] | None:
+    if getattr(annotation, "__origin__", None) is Literal:
+        return list(annotation.__args__)
+    return None
+
+
+def describe_field(info: Any) -> str:
+    """A field's description, allowed range and schema default, for a comment or a message."""
+    parts = [info.description or ""]
+    bounds = []
+    for m in info.metadata:
+        for attr, sign in (("gt", ">"), ("ge", ">="), ("lt", "<"), ("le", "<=")):
+            bound = getattr(m, attr, None)
+            if bound is not None:
+                bounds.append(
+                    f"{sign} {bound:g}" if isinstance(bound, float) else f"{sign} {bound}"
+                )
+    choices = _choices(info.annotation)
+    if choices is None and getattr(info.annotation, "__origin__", None) is frozenset:
+        choices = _choices(info.annotation.__args__[0])
+        if choices:
+            parts.append("any of " + ", ".join(map(repr, choices)))
+    elif choices is not None:
+        parts.append("one of " + ", ".join(map(repr, choices)))
+    if info.annotation is bool:
+        parts.append("true or false")
+    if bounds:
+        kind = "an integer" if info.annotation is int else "a number"
+        parts.append(f"{kind} {' and '.join(bounds)}")
+    if info.is_required():
+        parts.append("required")
+    else:
+        default = info.default_factory() if info.default_factory else info.default
+        parts.append(f"default {_toml_value(default)}")
+    return "; ".join(p for p in parts if p)
+
+
+def annotated_toml(model: BaseModel, commented: bool = False) -> str:
+    """The model's values as TOML with a comment above each key: description (with its unit),
+    allowed range and default. Valid TOML that loads back to the same values; with
+    ``commented``, every line is a comment (to show something a file must not contain)."""
+    import textwrap
+
+    lines: list[str] = []
+
+    def comment(text: str, indent: str = "") -> None:
+        for line in textwrap.wrap(text, 96 - len(indent)):
+            lines.append(f"# {indent}{line}")
+
+    def emit(obj: BaseModel, table: str | None) -> None:
+        fields = type(obj).model_fields
+        scalars = [k for k, f in fields.items() if not _is_section(getattr(obj, k))]
+        if table is not None:
+            lines.append("")
+            lines.append(f"[{table}]")
+        for key in scalars:
+            comment(describe_field(fields[key]))
+            value = getattr(obj, key)
+            if isinstance(value, list) and value and isinstance(value[0], PatchGroup):
+                for k, f in PatchGroup.model_fields.items():
+                    comment(f"{k}: {describe_field(f)}", "  ")
+            lines.append(f"{key} = {_toml_value(value)}")
+        for key in fields:
+            if key not in scalars:
+                emit(getattr(obj, key), key if table is None else f"{table}.{key}")
+
+    emit(model, None)
+    text = "\n".join(lines).strip("\n") + "\n"
+    if commented:
+        text = "".join(f"# {line}\n" if line else "#\n" for line in text.splitlines())
+    return text
+
+
+def _is_section(value: Any) -> bool:
+    return isinstance(value, BaseModel) and not isinstance(value, FractionPoint)

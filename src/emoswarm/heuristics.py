@@ -6,8 +6,8 @@ The four states are written ``HL-LL``, ``HL-LH``, ``HH-LL``, ``HH-LH`` (hunger l
 loneliness low/high). Random search invites in no state, random search-immediate invite in
 all four, hunger-loneliness in ``HL-LH`` only. A researcher's own heuristic is a TOML file::
 
-    name = "lonely-always"
-    invite_states = ["HL-LH", "HH-LH"]
+    name = "lonely-always"     # a slug: a-z, 0-9, '-', '_'; at most 40 characters
+    invite_states = ["HL-LH", "HH-LH"]   # any case: "hl-lh" is "HL-LH"
     hunger_threshold = 50      # H <= 50 is low (boundary = "low")
     loneliness_threshold = 50
     boundary = "low"
@@ -16,14 +16,33 @@ all four, hunger-loneliness in ``HL-LH`` only. A researcher's own heuristic is a
 from __future__ import annotations
 
 import tomllib
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from emoswarm.config import ConfigError, format_validation_error
 
-__all__ = ["BUILTIN", "STATES", "Heuristic", "resolve_heuristic"]
+__all__ = [
+    "BUILTIN",
+    "NAME_PATTERN",
+    "NAME_RULE",
+    "STATES",
+    "Heuristic",
+    "check_distinct",
+    "resolve_heuristic",
+    "resolve_heuristics",
+]
+
+#: A heuristic's name is a folder name in the results (``records/<name>/``), so a safe slug.
+#: Names are case-insensitive: they are stored in lower case.
+NAME_PATTERN = r"^[a-z0-9][a-z0-9_-]*$"
+NAME_MAX = 40
+NAME_RULE = (
+    f"a slug of at most {NAME_MAX} characters: lower-case letters a-z, digits 0-9, '-' and '_', "
+    "starting with a letter or digit (upper case is read as lower case)"
+)
 
 #: The four emotional states in bit order: bit = 2 * hunger_high + loneliness_high.
 STATES: tuple[str, ...] = ("HL-LL", "HL-LH", "HH-LL", "HH-LH")
@@ -34,11 +53,18 @@ State = Literal["HL-LL", "HL-LH", "HH-LL", "HH-LH"]
 class Heuristic(BaseModel):
     """The emotional states in which a grazing robot invites, and the thresholds between them."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
-    name: str = Field(description="short name, carried into the results")
+    name: str = Field(
+        pattern=NAME_PATTERN,
+        min_length=1,
+        max_length=NAME_MAX,
+        description=f"short name, carried into the results and used as a folder name: {NAME_RULE}",
+    )
     invite_states: frozenset[State] = Field(
-        default=frozenset(), description="states (of STATES) in which a grazing robot invites"
+        default=frozenset(),
+        description="states (of HL-LL, HL-LH, HH-LL, HH-LH; any case) in which a grazing robot "
+        "invites",
     )
     hunger_threshold: float = Field(
         50.0, ge=1, le=100, description="H above it is high, below it low"
@@ -52,6 +78,18 @@ class Heuristic(BaseModel):
         "to the threshold in the low range, 'high' in the high range",
     )
     description: str = ""
+
+    @field_validator("name", mode="before")
+    @classmethod
+    def _lower_name(cls, value: Any) -> Any:
+        return value.strip().lower() if isinstance(value, str) else value
+
+    @field_validator("invite_states", mode="before")
+    @classmethod
+    def _upper_states(cls, value: Any) -> Any:
+        if isinstance(value, list | tuple | set | frozenset):
+            return [v.strip().upper() if isinstance(v, str) else v for v in value]
+        return value
 
     @property
     def mask(self) -> int:
@@ -118,10 +156,43 @@ def resolve_heuristic(heuristic: str | Path | Heuristic) -> Heuristic:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (OSError, tomllib.TOMLDecodeError) as exc:
         raise ConfigError(f"cannot read heuristic file '{text}': {exc}") from exc
+    named = "name" in data
     data.setdefault("name", path.stem)
     try:
         return Heuristic.model_validate(data)
     except ValidationError as exc:
+        message = format_validation_error(exc, f"heuristic file '{text}'", Heuristic)
+        if not named and any(e.get("loc") == ("name",) for e in exc.errors()):
+            message += '\n  (the name comes from the file\'s name; set name = "..." in the file)'
+        raise ConfigError(message) from None
+
+
+def check_distinct(
+    heuristics: Sequence[Heuristic | str], given: Sequence[Any] | None = None
+) -> None:
+    """Refuse heuristics that share a name: their runs would be mixed under one label.
+
+    ``heuristics`` are resolved heuristics (or their names); ``given`` what the user wrote for
+    each (``hl``, ``HL``, ``hunger-loneliness``, a file), named in the message. Every command
+    that runs or shows several heuristics calls this.
+    """
+    names = [h.name if isinstance(h, Heuristic) else str(h) for h in heuristics]
+    given = list(given) if given is not None else names
+    repeated = [n for n in dict.fromkeys(names) if names.count(n) > 1]
+    if repeated:
+        parts = []
+        for n in repeated:
+            sources = [str(g) for g, m in zip(given, names, strict=True) if m == n]
+            parts.append(f"'{n}' from {', '.join(sources)}")
         raise ConfigError(
-            format_validation_error(exc, f"heuristic file '{text}'", Heuristic)
-        ) from None
+            f"heuristic names repeat: {'; '.join(parts)}. Each heuristic runs once under its "
+            'own name (a heuristic file sets it with name = "..."); drop the repeats'
+        )
+
+
+def resolve_heuristics(heuristics: Iterable[str | Path | Heuristic]) -> list[Heuristic]:
+    """Several heuristics, resolved, with distinct names (:func:`check_distinct`)."""
+    given = list(heuristics)
+    resolved = [resolve_heuristic(h) for h in given]
+    check_distinct(resolved, given)
+    return resolved

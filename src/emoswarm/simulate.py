@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from emoswarm.config import Config, load_scenario
+from emoswarm.config import Config, ConfigError, load_scenario
 from emoswarm.engine import BatchResult, Record, as_runs, run_batch
 from emoswarm.heuristics import Heuristic, resolve_heuristic
 
@@ -123,6 +123,11 @@ def simulate_result(
     """Like :func:`simulate`, with the per-step removal curves and records kept."""
     config, h = resolve(scenario, heuristic, _overrides(overrides, options))
     idx = as_runs(runs)
+    if idx.size == 0:
+        raise ConfigError(
+            f"runs = {runs!r}: no run to simulate; give a count >= 1 or at least one run index "
+            "(as the command line's --runs >= 1)"
+        )
     if not progress or idx.size <= PROGRESS_CHUNK:
         batches = [run_batch(config, h, idx, seed=seed, record=record, threads=threads)]
     else:

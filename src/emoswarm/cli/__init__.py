@@ -7,6 +7,7 @@ option or path exits with status 2 and a message naming the key, the value and w
 from __future__ import annotations
 
 import sys
+import warnings
 from typing import Any
 
 import click
@@ -29,6 +30,12 @@ class _Group(click.Group):
 @click.version_option(package_name="emoswarm")
 def main() -> None:
     """emoswarm: swarm-robot foraging with emotional metaheuristics (Vckay and Ghose)."""
+    warnings.formatwarning = _warning_line
+
+
+def _warning_line(message: Any, category: Any, filename: str, lineno: int, line: Any = None) -> str:
+    """A warning (e.g. a release point outside the field) as one line on stderr."""
+    return f"emoswarm: warning: {message}\n"
 
 
 def _register() -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -60,3 +61,17 @@ def check_out_dir(out: Path, names: tuple[str, ...], force: bool) -> None:
             raise ConfigError(
                 f"--out {out}: {out / name} already exists; pass --force to overwrite it"
             )
+
+
+def _progress_default(ctx: click.Context, param: click.Parameter, value: bool | None) -> bool:
+    """No flag: a progress bar only when stderr is a terminal (not in logs or CI)."""
+    return sys.stderr.isatty() if value is None else value
+
+
+def progress_option(f: Callable) -> Callable:
+    return click.option(
+        "--progress/--no-progress",
+        default=None,
+        callback=_progress_default,
+        help="Show a progress bar [default: only when stderr is a terminal].",
+    )(f)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from emoswarm.cli.common import parse_sets, seed_option, set_option
+from emoswarm.cli.common import parse_sets, progress_option, seed_option, set_option
 from emoswarm.study.experiment import Study
 
 
@@ -34,7 +34,7 @@ from emoswarm.study.experiment import Study
               help="Runs per cell in the sensitivity studies.")  # fmt: skip
 @click.option("--force", is_flag=True, help="Replace a study with other parameters in --out.")
 @click.option("--threads", type=click.IntRange(1), default=None, help="Cap on compute threads.")
-@click.option("--progress/--no-progress", default=True, help="Show a progress bar.")
+@progress_option
 def reproduce(
     runs: int,
     seed: int,
@@ -70,7 +70,7 @@ def reproduce(
         sensitivity_runs=sensitivity_runs if sensitivity else None,
         command=command,
     )
-    click.echo(claims_text(result.claims))
+    click.echo(claims_text(result.claims, result.readings))
     if result.sensitivity is not None:
         click.echo("")
         click.echo(f"sensitivity ({sensitivity_runs} runs per cell):")

@@ -8,26 +8,28 @@ from pathlib import Path
 
 import click
 import pandas as pd
-import tomli_w
 
 from emoswarm.cli.common import (
     check_out_dir,
     parse_sets,
+    progress_option,
     seed_option,
     set_option,
     split_heuristics,
 )
 from emoswarm.config import ConfigError, list_scenarios
-from emoswarm.heuristics import ALIASES, BUILTIN, STATES
+from emoswarm.heuristics import ALIASES, BUILTIN, STATES, check_distinct
 from emoswarm.simulate import resolve, simulate_result
 from emoswarm.store import save_record, write_table, write_toml
 from emoswarm.study.stats import summarize
 
 
 def format_summary(summary: pd.DataFrame) -> str:
-    """The summary table as fixed-width text."""
+    """The summary table as fixed-width text; the name columns are as wide as their longest."""
+    ws = max([len("scenario"), *(len(str(v)) for v in summary["scenario"])])
+    wh = max([len("heuristic"), *(len(str(v)) for v in summary["heuristic"])])
     head = (
-        f"{'scenario':<10} {'heuristic':<10} {'runs':>5} {'mean %':>7} {'95% CI':>15} "
+        f"{'scenario':<{ws}} {'heuristic':<{wh}} {'runs':>5} {'mean %':>7} {'95% CI':>15} "
         f"{'median %':>9} {'>=50%':>6} {'median nu':>10} {'no invite':>9}"
     )
     lines = [head, "-" * len(head)]
@@ -35,7 +37,7 @@ def format_summary(summary: pd.DataFrame) -> str:
         ci = f"[{r.removed_pct_ci_low:.1f}, {r.removed_pct_ci_high:.1f}]"
         nu = "inf" if math.isinf(r.nu_median) else f"{r.nu_median:.1f}"
         lines.append(
-            f"{r.scenario:<10} {r.heuristic:<10} {r.runs:>5} {r.removed_pct_mean:>7.1f} "
+            f"{r.scenario:<{ws}} {r.heuristic:<{wh}} {r.runs:>5} {r.removed_pct_mean:>7.1f} "
             f"{ci:>15} {r.removed_pct_median:>9.1f} {r.runs_reaching_50:>6} {nu:>10} "
             f"{r.no_invite_runs:>9}"
         )
@@ -69,7 +71,7 @@ def format_summary(summary: pd.DataFrame) -> str:
 )
 @click.option("--force", is_flag=True, help="Overwrite results already in --out.")
 @click.option("--threads", type=click.IntRange(1), default=None, help="Cap on compute threads.")
-@click.option("--progress/--no-progress", default=True, help="Show a progress bar.")
+@progress_option
 def run(
     scenario: str,
     heuristic: str,
@@ -86,6 +88,7 @@ def run(
     overrides = parse_sets(sets)
     names = split_heuristics(heuristic)
     resolved = [resolve(scenario, h, overrides) for h in names]
+    check_distinct([h for _, h in resolved], names)
     if record > runs:
         raise ConfigError(f"--record {record}: at most --runs ({runs}) runs can be recorded")
     if record and out is None:
@@ -155,10 +158,25 @@ def heuristics() -> None:
 @click.command("config")
 @click.argument("scenario")
 @set_option
-def show_config(scenario: str, sets: tuple[str, ...]) -> None:
-    """Print the fully resolved configuration of SCENARIO as TOML."""
-    cfg, _ = resolve(scenario, "hl", parse_sets(sets))
-    click.echo(tomli_w.dumps(cfg.to_dict()), nl=False)
+@click.option(
+    "--heuristic",
+    "-H",
+    default="hl",
+    show_default=True,
+    help="The heuristic whose resolved options (and heuristic.* --set keys) are shown too.",
+)
+def show_config(scenario: str, sets: tuple[str, ...], heuristic: str) -> None:
+    """Print the resolved configuration of SCENARIO as TOML, each key with its unit, range and
+    default; the output is a scenario file `emoswarm run` accepts. The resolved heuristic
+    follows as comments (a scenario file holds no heuristic; pass it with -H)."""
+    from emoswarm.config import annotated_toml
+
+    cfg, h = resolve(scenario, heuristic, parse_sets(sets))
+    click.echo(annotated_toml(cfg), nl=False)
+    click.echo("")
+    click.echo(f"# ---- heuristic '{h.name}' (from -H {heuristic}; not part of a scenario file:")
+    click.echo("# ---- pass it with -H, or save these lines uncommented as a heuristic file)")
+    click.echo(annotated_toml(h, commented=True), nl=False)
 
 
 COMMANDS = (run, scenarios, heuristics, show_config)

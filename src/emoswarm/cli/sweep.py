@@ -9,22 +9,24 @@ from pathlib import Path
 import click
 import pandas as pd
 
+from emoswarm.cli.common import progress_option
 from emoswarm.config import ConfigError
 from emoswarm.sweep import load_sweep, run_sweep
 
 
 def format_sweep_summary(summary: pd.DataFrame, keys: tuple[str, ...]) -> str:
     """One line per point and heuristic: the swept values, % removed with its CI, nu."""
-    cols = [(k, max(len(k), 8)) for k in keys]
+    cols = [(k, max([len(k), 8, *(len(_short(v)) for v in summary[k])])) for k in keys]
     head = " ".join(f"{k:>{w}}" for k, w in cols)
-    head += f" {'heuristic':<10} {'mean %':>7} {'95% CI':>15} {'>=50%':>6} {'median nu':>10}"
+    wh = max([len("heuristic"), *(len(str(v)) for v in summary["heuristic"])])
+    head += f" {'heuristic':<{wh}} {'mean %':>7} {'95% CI':>15} {'>=50%':>6} {'median nu':>10}"
     lines = [head, "-" * len(head)]
     for r in summary.to_dict("records"):
         vals = " ".join(f"{_short(r[k]):>{w}}" for k, w in cols)
         ci = f"[{r['removed_pct_ci_low']:.1f}, {r['removed_pct_ci_high']:.1f}]"
         nu = "inf" if math.isinf(r["nu_median"]) else f"{r['nu_median']:.1f}"
         lines.append(
-            f"{vals} {r['heuristic']:<10} {r['removed_pct_mean']:>7.1f} {ci:>15} "
+            f"{vals} {r['heuristic']:<{wh}} {r['removed_pct_mean']:>7.1f} {ci:>15} "
             f"{r['runs_reaching_50']:>6} {nu:>10}"
         )
     return "\n".join(lines)
@@ -57,7 +59,7 @@ def _short(value: object) -> str:
     help="LocalCluster worker processes, one thread each [default: one per CPU core].",
 )
 @click.option("--plots/--no-plots", default=True, help="Draw heatmaps or line plots.")
-@click.option("--progress/--no-progress", default=True, help="Show a progress bar.")
+@progress_option
 def sweep(
     sweep_file: Path,
     out: Path,
@@ -89,7 +91,12 @@ def sweep(
     click.echo(
         f"computed {len(report.computed)} of {report.chunks} chunks in {elapsed:.1f} s; "
         f"wrote {out / 'runs'}/, {out / 'summary.parquet'}"
-        + (f" and {len(report.plots)} plots in {out / 'plots'}/" if report.plots else "")
+        + (
+            f" and {len(report.plots)} plot{'' if len(report.plots) == 1 else 's'} in "
+            f"{out / 'plots'}/"
+            if report.plots
+            else ""
+        )
     )
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import click
 
-from emoswarm.cli.common import parse_sets, set_option, split_heuristics
+from emoswarm.cli.common import parse_sets, progress_option, set_option, split_heuristics
 from emoswarm.config import ConfigError
 from emoswarm.viewer.replay import Replay, from_records, from_simulation
 
@@ -72,8 +72,9 @@ def _replays(
     if from_dir is not None:
         if scenario is not None:
             raise ConfigError(
-                f"SCENARIO {scenario!r} with --from {from_dir}: give one; "
-                "recorded runs carry their own scenario"
+                f"SCENARIO {scenario!r} with --from {from_dir}: give either a SCENARIO (to "
+                "simulate the run afresh) or --from DIR (to show runs recorded there, which "
+                "carry their own scenario), not both"
             )
         if seed is not None or sets:
             raise ConfigError("--seed and --set do not apply to --from: recorded runs are fixed")
@@ -130,7 +131,7 @@ def _default_name(replays: list[Replay], suffix: str) -> Path:
     default=None,
     help="With a .png --out: the step drawn [last].",
 )
-@click.option("--progress/--no-progress", default=True, help="Show a progress bar.")
+@progress_option
 def animate(
     scenario: str | None,
     heuristic: str | None,
@@ -149,7 +150,7 @@ def animate(
     from emoswarm.viewer.animate import animate as render
     from emoswarm.viewer.animate import check_animation_path
 
-    check_animation_path(out)
+    check_animation_path(out, frame)
     replays = _replays(scenario, heuristic, seed, run, sets, from_dir)
     frames = render(replays, out, fps=fps, every=every, size=size, progress=progress, frame=frame)
     click.echo(f"wrote {out} ({frames} frames, {out.stat().st_size / 1e6:.2f} MB)")

@@ -47,7 +47,7 @@ def make_params(config: Config, heuristic: Heuristic) -> Params:
     content = np.concatenate(
         [np.full(g.count, float(g.content)) for g in config.prey.patches]
     ).astype(np.float64)
-    pts = np.asarray(config.release.points, dtype=np.float64).reshape(-1, 2)
+    pts = np.asarray(config.release_points, dtype=np.float64).reshape(-1, 2)
     size = float(config.field.size)
     radius = float(config.prey.radius)
     # Grids: about one cell per robot at most for the inviters, a few cells per patch for

@@ -5,8 +5,9 @@ the same overrides. On disk (``DIR``):
 
 - ``DIR/study.toml``: the study's parameters; a folder holding a study with other parameters is
   refused unless forced (:class:`StudyMismatch`);
-- ``DIR/cells/<scenario>__<heuristic>.npz``: the cell's per-step removal curve summary (mean,
+- ``DIR/curves/<scenario>__<heuristic>.npz``: the cell's per-step removal curve summary (mean,
   standard deviation and 2.5 / 97.5 % quantiles of % removed over runs, after each step);
+  apart from ``cells/``, so that ``pd.read_parquet("DIR/cells")`` reads the cells' tables;
 - ``DIR/cells/<scenario>__<heuristic>.parquet``: the cell's run table, written last, carrying
   the cell's parameters in its metadata; a cell whose table exists with the same parameters is
   finished and is not recomputed;
@@ -50,6 +51,9 @@ __all__ = [
 
 #: Runs per kernel call, for the progress bar; results do not depend on it.
 CHUNK = 100
+#: Folders of a study: the cells' run tables (Parquet only) and their curve summaries (.npz).
+CELLS_DIR = "cells"
+CURVES_DIR = "curves"
 _META_KEY = b"emoswarm.cell"
 
 
@@ -205,17 +209,19 @@ def run_study(
     cells = study.cells()
     params = {c: study.cell_params(*c) for c in cells}  # validates every cell first
     check_study_dir(study, out, force)
-    cell_dir = out / "cells"
-    if force and cell_dir.is_dir():
+    cell_dir = out / CELLS_DIR
+    curve_dir = out / CURVES_DIR
+    if force:
         wanted = {cell_key(*c) for c in cells}
-        for stale in cell_dir.iterdir():
-            if stale.is_file() and stale.name.split(".")[0] not in wanted:
-                stale.unlink()
+        for folder in (cell_dir, curve_dir):
+            for stale in folder.iterdir() if folder.is_dir() else ():
+                if stale.is_file() and stale.name.split(".")[0] not in wanted:
+                    stale.unlink()
     write_toml({"emoswarm": version("emoswarm"), "study": study.params()}, out / "study.toml")
 
     def done(c: tuple[str, str]) -> bool:
         table_path = cell_dir / f"{cell_key(*c)}.parquet"
-        curve_path = cell_dir / f"{cell_key(*c)}.npz"
+        curve_path = curve_dir / f"{cell_key(*c)}.npz"
         if not (table_path.exists() and curve_path.exists()):
             return False
         stored = _stored_cell_params(table_path)
@@ -226,7 +232,7 @@ def run_study(
                     initial=(len(cells) - len(todo)) * study.runs, desc=desc)  # fmt: skip
     try:
         for c in todo:
-            _compute_cell(study, c, params[c], cell_dir, bar, threads)
+            _compute_cell(study, c, params[c], out, bar, threads)
             if on_cell_done is not None:
                 on_cell_done(*c)
     finally:
@@ -235,7 +241,7 @@ def run_study(
     tables, curves = [], {}
     for c in cells:
         tables.append(pd.read_parquet(cell_dir / f"{cell_key(*c)}.parquet"))
-        curves[c] = CellCurve.load(cell_dir / f"{cell_key(*c)}.npz")
+        curves[c] = CellCurve.load(curve_dir / f"{cell_key(*c)}.npz")
     table = pd.concat(tables, ignore_index=True)
     write_table(table, out / "runs.parquet")
     return StudyResult(table=table, curves=curves, computed=tuple(todo), out=out)
@@ -253,7 +259,7 @@ def _compute_cell(
     study: Study,
     cell: tuple[str, str],
     params: dict[str, Any],
-    cell_dir: Path,
+    out: Path,
     bar: Any,
     threads: int | None,
 ) -> None:
@@ -273,8 +279,8 @@ def _compute_cell(
     table = pd.concat(tables, ignore_index=True)
     curve = CellCurve.from_curves(np.concatenate(curves), prey_total)
     key = cell_key(*cell)
-    curve.save(cell_dir / f"{key}.npz")
-    _write_cell(table, params, cell_dir / f"{key}.parquet")  # last: marks the cell finished
+    curve.save(out / CURVES_DIR / f"{key}.npz")
+    _write_cell(table, params, out / CELLS_DIR / f"{key}.parquet")  # last: marks it finished
 
 
 @dataclass(frozen=True)

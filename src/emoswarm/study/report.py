@@ -21,7 +21,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from emoswarm.simulate import simulate_result
+from emoswarm.heuristics import check_distinct, resolve_heuristic
+from emoswarm.simulate import resolve, simulate_result
 from emoswarm.store import read_table, write_table, write_text
 from emoswarm.study import plots
 from emoswarm.study.claims import CLAIMS, ClaimResult, claims_frame, evaluate_claims
@@ -36,7 +37,23 @@ from emoswarm.study.experiment import (
 )
 from emoswarm.study.stats import cell_statistics, pairwise_tests
 
-__all__ = ["Report", "reproduce", "render_html", "render_markdown"]
+__all__ = [
+    "SIGNAL_KEY",
+    "SIGNAL_READINGS",
+    "Report",
+    "both_readings_table",
+    "reading_studies",
+    "reproduce",
+    "render_html",
+    "render_markdown",
+]
+
+#: The open point that decides the headline: what a recruit does when the signal stops
+#: (MODEL.md, open point 3). The report runs the study under both readings, at full size.
+SIGNAL_KEY = "directed.signal_lost"
+SIGNAL_READINGS = ("live", "commit")
+#: Where the study under the other reading of directed search goes: DIR/readings/<reading>/.
+READINGS_DIR = "readings"
 
 FIGURES = {
     "release": "Fig. 2: the release configurations, with one sample prey layout to scale",
@@ -223,13 +240,49 @@ def claims_table(results: Sequence[ClaimResult]) -> pd.DataFrame:
     )
 
 
-def claims_text(results: Sequence[ClaimResult]) -> str:
-    """The claims as fixed-width text, for the terminal."""
-    lines = [f"{'claim':<6} {'verdict':<10} {'sure':<5} ours [95% CI]"]
-    for r in results:
+def claims_text(
+    results: Sequence[ClaimResult], readings: Mapping[str, Sequence[ClaimResult]] | None = None
+) -> str:
+    """The claims as fixed-width text, for the terminal; with ``readings`` (reading -> claims),
+    one verdict column per reading of directed search, side by side."""
+    if not readings:
+        readings = {"": results}
+
+    def word(r: ClaimResult) -> str:
         v = "n/a" if r.held is None else ("held" if r.held else "NOT HELD")
-        lines.append(f"{r.id:<6} {v:<10} {'yes' if r.sure else 'no':<5} {r.ours}")
+        return v if r.sure or r.held is None else f"{v} (unsure)"
+
+    names = list(readings)
+    width = max(8, *(len(f"{n}: verdict") for n in names)) if names != [""] else 8
+    head = f"{'claim':<6} " + " ".join(
+        f"{(f'{n}: verdict' if n else 'verdict'):<{width + 10}}" for n in names
+    )
+    lines = [head.rstrip()]
+    for i, r in enumerate(results):
+        cols = " ".join(f"{word(readings[n][i]):<{width + 10}}" for n in names)
+        lines.append(f"{r.id:<6} {cols}".rstrip())
+    lines.append("")
+    for n in names:
+        lines.append(f"ours [95% CI]{f' ({n})' if n else ''}:")
+        lines.extend(f"  {r.id:<4} {r.ours}" for r in readings[n])
     return "\n".join(lines)
+
+
+def held_count(results: Sequence[ClaimResult]) -> int:
+    return sum(1 for c in results if c.held)
+
+
+def both_readings_table(readings: Mapping[str, Sequence[ClaimResult]]) -> pd.DataFrame:
+    """Claim x reading of directed search: our figure [95% CI] and the verdict, side by side."""
+    first = next(iter(readings.values()))
+    frame: dict[str, list[str]] = {
+        "claim": [r.id for r in first],
+        "the paper": [r.paper_figure for r in first],
+    }
+    for name, results in readings.items():
+        frame[f"`{name}`: ours [95% CI]"] = [r.ours for r in results]
+        frame[f"`{name}`: verdict"] = [verdict(r) for r in results]
+    return pd.DataFrame(frame)
 
 
 # --------------------------------------------------------------------------- figures
@@ -281,6 +334,34 @@ class Reproduction:
     claims: list[ClaimResult]
     sensitivity: pd.DataFrame | None  # long: reading, option, claim, held, value, ...
     files: list[Path]
+    #: directed search read both ways: reading -> claims, the study's own reading first
+    readings: dict[str, list[ClaimResult]] = field(default_factory=dict)
+
+
+def study_reading(study: Study) -> str:
+    """The study's reading of directed search (its default, or a --set of it)."""
+    config, _ = resolve(study.scenarios[0], study.heuristics[0], dict(study.overrides))
+    return str(config.directed.signal_lost)
+
+
+def reading_studies(study: Study) -> list[tuple[str, Study, str]]:
+    """The study under each other reading of directed search: (reading, study, folder name)."""
+    own = study_reading(study)
+    return [
+        (
+            r,
+            Study(
+                study.scenarios,
+                study.heuristics,
+                study.runs,
+                study.seed,
+                {**dict(study.overrides), SIGNAL_KEY: r},
+            ),
+            r,
+        )  # fmt: skip
+        for r in SIGNAL_READINGS
+        if r != own
+    ]
 
 
 def check_outputs(
@@ -291,9 +372,12 @@ def check_outputs(
     readings: Sequence[Reading] = READINGS,
 ) -> None:
     """Every refusal before anything is computed or written."""
+    check_distinct([resolve_heuristic(h) for h in study.heuristics], study.heuristics)
     for scenario, heuristic in study.cells():
         study.cell_params(scenario, heuristic)
     check_study_dir(study, out, force)
+    for _, sub, folder in reading_studies(study):
+        check_study_dir(sub, out / READINGS_DIR / folder, force)
     if sensitivity_runs is not None:
         for reading, sub in sensitivity_studies(study, sensitivity_runs, readings):
             for scenario, heuristic in sub.cells():
@@ -320,6 +404,18 @@ def reproduce(
     stats = cell_statistics(table, seed=study.seed)
     tests = pairwise_tests(table)
     claims = evaluate_claims(table, *study.scenarios[:2], seed=study.seed)
+    # Directed search read both ways, each at the study's full size: the headline shows both.
+    both = {study_reading(study): claims}
+    for name, sub, folder in reading_studies(study):
+        run_study(sub, out / READINGS_DIR / folder, force, progress, threads,
+                  desc=f"{SIGNAL_KEY}={name}")  # fmt: skip
+        other = read_table(out / READINGS_DIR / folder / "runs.parquet")
+        both[name] = evaluate_claims(other, *sub.scenarios[:2], seed=sub.seed)
+    write_table(
+        pd.concat([claims_frame(c).assign(reading=r) for r, c in both.items()],
+                  ignore_index=True),
+        out / "claims-readings.parquet",
+    )  # fmt: skip
     fig_dir = out / "figures"
     figures = draw_figures(study, table, result, fig_dir)
     write_table(stats, out / "statistics.parquet")
@@ -334,13 +430,13 @@ def reproduce(
         write_table(sens, out / "sensitivity.parquet")
 
     report = build_report(study, out, stats, tests, claims, figures, sens, sens_figs,
-                          sensitivity_runs, readings, command)  # fmt: skip
+                          sensitivity_runs, readings, command, both=both)  # fmt: skip
     write_text(render_markdown(report), out / "report.md")
     write_text(
         render_html(report, "emoswarm: reproduction of Vckay and Ghose"), out / "report.html"
     )
     files = [out / "runs.parquet", out / "report.md", out / "report.html", *figures.values()]
-    return Reproduction(out, table, claims, sens, files)
+    return Reproduction(out, table, claims, sens, files, both)
 
 
 def run_sensitivity(
@@ -444,6 +540,7 @@ def build_report(
     sensitivity_runs: int | None,
     readings: Sequence[Reading],
     command: str,
+    both: Mapping[str, Sequence[ClaimResult]] | None = None,
 ) -> Report:
     rep = Report()
     rep.h(1, "Reproduction of Vckay and Ghose, emotional metaheuristics for foraging")
@@ -455,7 +552,31 @@ def build_report(
         f"**{study.runs} runs per cell**, seed {study.seed}, overrides: {overrides}. "
         "Every number below is computed from `runs.parquet` in this folder (one row per run)."
     )
-    rep.p(f"**{held} of {len(claims)} claims hold** on the default reading of the paper.")
+    both = dict(both) if both else {}
+    own = next(iter(both), None)
+    rep.p(
+        f"**{held} of {len(claims)} claims hold** on this study's reading of the paper"
+        + (f" (directed search `{own}`)" if own else "")
+        + "".join(
+            f"; **{held_count(c)} of {len(c)}** with directed search `{name}`"
+            for name, c in list(both.items())[1:]
+        )
+        + "."
+    )
+    if len(both) > 1:
+        rep.h(2, "Directed search, read both ways")
+        rep.p(
+            'The paper: "It continually moves towards the broadcast signal unless it locates a '
+            'closer signal or locates any prey." The sentence names two ways out of directed '
+            "search and is silent on a third: the signal stopping. `live` reads it as a robot "
+            "moving towards a signal it still hears, so when the signal stops it goes back to "
+            "random search; `commit` reads it as a robot that keeps heading for where the "
+            "signal came from until it gets there. The sentence allows both; the default "
+            "(`live`) was fixed before any result was looked at and is kept. Both are run here "
+            f"at the full size ({study.runs} runs per cell, seed {study.seed}); the other "
+            f"reading's study is in `{READINGS_DIR}/`. The claims under each:"
+        )
+        rep.table(both_readings_table(both))
     rep.h(2, "The claims")
     rep.p(
         'Each criterion was fixed in MODEL.md ("Claims and their criteria") before the numbers '

@@ -3,10 +3,10 @@
 A sweep file (TOML) names a base scenario, the heuristics, the runs per point, a seed and the
 points, given in exactly one of three ways::
 
-    scenario = "paper-a"          # a shipped scenario, or a TOML file (relative to this file)
-    heuristics = ["hl", "rsii"]   # built-in names or heuristic TOML files
-    runs = 100                    # runs per point and heuristic: run indices 0 .. runs-1
-    seed = 1
+    scenario = "paper-a"          # required: a shipped scenario, or a TOML file (relative to this file)
+    heuristics = ["hl", "rsii"]   # required: built-in names or heuristic TOML files
+    runs = 100                    # required: runs per point and heuristic: run indices 0 .. runs-1
+    seed = 1                      # default 0, as for `emoswarm run`
     # chunk_runs = 50             # runs per task; default: about a second of work
     [set]                         # optional: keys fixed for every point
     steps = 1500
@@ -47,7 +47,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from emoswarm.config import Config, ConfigError, format_validation_error, load_scenario
 from emoswarm.engine import make_params
-from emoswarm.heuristics import Heuristic, resolve_heuristic
+from emoswarm.heuristics import Heuristic, check_distinct, resolve_heuristic
 from emoswarm.simulate import resolve
 from emoswarm.store import write_toml
 
@@ -83,10 +83,15 @@ class LatinHypercube(_Model):
 class SweepFile(_Model):
     """The schema of a sweep file (see the module docstring)."""
 
-    scenario: str = Field("paper-a", description="shipped scenario name or TOML file")
+    scenario: str = Field(
+        description="shipped scenario name (paper-a, paper-b) or TOML file, relative to the "
+        "sweep file; required"
+    )
     heuristics: list[str] = Field(min_length=1, description="heuristic names or TOML files")
     runs: int = Field(ge=1, le=10_000_000, description="runs per point and heuristic")
-    seed: int = Field(0, ge=0, lt=2**63, description="seed of every run")
+    seed: int = Field(
+        0, ge=0, lt=2**63, description="seed of every run (default 0, as `emoswarm run`'s)"
+    )
     chunk_runs: int | None = Field(
         None, ge=1, description="runs per task (default: about a second of work)"
     )
@@ -211,9 +216,16 @@ class SweepPlan:
 
     def describe(self) -> str:
         return (
-            f"{len(self.points)} points x {len(self.heuristic_names)} heuristics x "
-            f"{self.runs} runs = {self.total_runs} runs in {len(self.chunks)} chunks"
+            f"{_count(len(self.points), 'point')} x "
+            f"{_count(len(self.heuristic_names), 'heuristic')} x {_count(self.runs, 'run')} = "
+            f"{_count(self.total_runs, 'run')} in {_count(len(self.chunks), 'chunk')}, "
+            f"seed {self.seed}"
         )
+
+
+def _count(n: int, word: str) -> str:
+    """``1 point``, ``2 points``."""
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
 
 
 def _point_label(index: int, point: dict[str, Any]) -> str:
@@ -297,9 +309,11 @@ def plan_sweep(
         heuristics = [resolve_heuristic(_locate(h, base_dir)) for h in spec.heuristics]
     except ConfigError as exc:
         raise ConfigError(f"{source}: {exc}") from None
+    try:
+        check_distinct(heuristics, spec.heuristics)
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: heuristics = {spec.heuristics}: {exc}") from None
     names = [h.name for h in heuristics]
-    if len(set(names)) != len(names):
-        raise ConfigError(f"{source}: heuristics = {spec.heuristics}: names repeat ({names})")
 
     cells: dict[tuple[int, int], tuple[Config, Heuristic]] = {}
     errors: list[str] = []

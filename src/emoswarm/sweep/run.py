@@ -79,20 +79,48 @@ def _local_cluster(workers: int | None) -> Any:
 
 
 def _dashboard(client: Any) -> str | None:
-    """The dashboard's address, or None when the scheduler serves none."""
+    """The dashboard's address, or None when the scheduler serves none (``--no-dashboard``)."""
+    try:
+        services = client.scheduler_info().get("services", {})
+    except Exception:  # an unusual client: no dashboard to show  # noqa: BLE001
+        return None
+    if "dashboard" not in services:
+        return None
     try:
         return client.dashboard_link
     except (KeyError, AttributeError):
         return None
 
 
+#: How to get the dashboard's pages, which need bokeh (an optional extra).
+DASHBOARD_HINT = "pip install 'emoswarm[dashboard]' (bokeh) to get it"
+
+
+def _has_bokeh() -> bool:
+    return importlib.util.find_spec("bokeh") is not None
+
+
 def _connect(scheduler: str) -> Any:
     from distributed import Client
 
+    address = "://" in scheduler
+    path = Path(scheduler).expanduser()
+    if not address and (path.suffix == ".json" or "/" in scheduler or path.exists()):
+        if not path.is_file():
+            raise ConfigError(
+                f"--scheduler {scheduler}: scheduler file not found (give the JSON file that "
+                "`dask scheduler --scheduler-file FILE` writes, or an address tcp://HOST:PORT)"
+            )
+        target: dict[str, Any] = {"scheduler_file": str(path)}
+    elif not address and ":" not in scheduler:
+        raise ConfigError(
+            f"--scheduler {scheduler}: neither an address (tcp://HOST:PORT) nor an existing "
+            "scheduler JSON file"
+        )
+    else:
+        target = {"address": scheduler}
     try:
-        if scheduler.endswith(".json") and Path(scheduler).is_file():
-            return Client(scheduler_file=scheduler, timeout=CONNECT_TIMEOUT)
-        return Client(scheduler, timeout=CONNECT_TIMEOUT)
+        return Client(**target, timeout=CONNECT_TIMEOUT)
     except (OSError, TimeoutError, ValueError) as exc:
         raise ConfigError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
 
@@ -136,9 +164,12 @@ def run_sweep(
             own_client = False
         try:
             report.dashboard = _dashboard(client)
-            if report.dashboard:
-                note = "" if importlib.util.find_spec("bokeh") else " (it needs bokeh installed)"
-                echo(f"dask dashboard: {report.dashboard}{note}")
+            if own_cluster is not None and not _has_bokeh():
+                # the LocalCluster's scheduler runs here: without bokeh its pages are empty
+                report.dashboard = None
+                echo(f"dask dashboard: not available ({DASHBOARD_HINT})")
+            elif report.dashboard:
+                echo(f"dask dashboard: {report.dashboard}")
             if not resumed:
                 write_plan(plan, out)
             report.computed = _compute(plan, out, todo, client, progress, len(done))

@@ -27,7 +27,10 @@ from emoswarm.viewer.style import INVITE_COLOUR, PREY_COLOUR, palette
 
 __all__ = ["FORMATS", "Scene", "animate", "extent", "frame_steps", "render_png"]
 
-FORMATS = (".gif", ".mp4", ".png")  # .png: one frame, e.g. for a document
+FORMATS = (".gif", ".mp4", ".png")
+INVITING = CATEGORIES.index(
+    "inviting"
+)  # drawing code of a grazing, inviting robot  # .png: one frame, e.g. for a document
 DPI = 100
 LEGEND_PX = 56  # height of the legend strip below the panels
 MAX_COLUMNS = 3
@@ -185,8 +188,10 @@ class Scene:
             t = min(int(step), rp.steps)
             xy = np.column_stack([rec.x[t], rec.y[t]])
             codes = pan["codes"][t]
-            pan["robots"].set_offsets(xy)
-            pan["robots"].set_facecolors(self.colours[codes])
+            # inviting robots last, so that no shut-down robot on the same patch hides them
+            order = np.argsort(codes == INVITING, kind="stable")
+            pan["robots"].set_offsets(xy[order])
+            pan["robots"].set_facecolors(self.colours[codes[order]])
             pan["prey"].set_sizes(np.asarray(rec.prey_left[t], dtype=float) * pan["prey_scale"])
             inviting = np.asarray(rec.inviting[t], dtype=bool)
             pan["invite"].set_offsets(xy[inviting] if inviting.any() else np.empty((0, 2)))
@@ -208,13 +213,22 @@ def _frames(scene: Scene, steps: Sequence[int], progress: bool, desc: str) -> It
             bar.update(1)
 
 
-def check_animation_path(out: Path) -> str:
-    """The format of ``out`` from its extension, or a ConfigError naming what is allowed."""
+def check_animation_path(out: Path, frame: int | None = None) -> str:
+    """The format of ``out`` from its extension, or a ConfigError naming what is allowed.
+
+    ``frame`` (one step, drawn as a picture) goes only with a ``.png``: an animation has every
+    ``--every``-th step, so a ``--frame`` with a ``.gif`` or ``.mp4`` is refused, not ignored.
+    """
     suffix = Path(out).suffix.lower()
     if suffix not in FORMATS:
         raise ConfigError(
             f"--out {out}: unknown animation format {suffix or '(no extension)'!r}; "
             f"allowed: {', '.join(FORMATS)}"
+        )
+    if frame is not None and suffix != ".png":
+        raise ConfigError(
+            f"--frame {frame} with --out {out}: --frame draws one step as a .png; a {suffix} "
+            "animates every --every-th step (drop --frame, or give a .png --out)"
         )
     return suffix
 
@@ -232,7 +246,7 @@ def animate(
 
     A ``.png`` is the single frame at step ``frame`` (default: the last step).
     """
-    suffix = check_animation_path(out)
+    suffix = check_animation_path(out, frame)
     if not fps > 0:
         raise ConfigError(f"--fps {fps}: must be > 0 frames per second")
     last = min(p.steps for p in replays)

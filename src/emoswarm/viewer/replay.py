@@ -17,7 +17,7 @@ import numpy as np
 
 from emoswarm.config import ConfigError
 from emoswarm.engine import Record
-from emoswarm.heuristics import resolve_heuristic
+from emoswarm.heuristics import check_distinct, resolve_heuristic
 from emoswarm.simulate import resolve, simulate_result
 from emoswarm.store import load_record
 
@@ -91,6 +91,7 @@ def from_simulation(
 ) -> list[Replay]:
     """Simulate and record each (heuristic, run); all share the seed, so the layout is shared."""
     resolved = [resolve(scenario, h, overrides) for h in heuristics]
+    check_distinct([h for _, h in resolved], heuristics)
     out: list[Replay] = []
     for config, h in resolved:
         res = simulate_result(config, h, list(runs), seed, record=len(runs))
@@ -153,6 +154,7 @@ def from_records(
     if not available:
         raise ConfigError(f"--from {folder}: records/ holds no recorded run")
     names = [_recorded_name(folder, h, available) for h in heuristics] if heuristics else available
+    check_distinct(names, heuristics or names)
     out: list[Replay] = []
     for name in names:
         have = recorded_runs(folder, name)

@@ -255,12 +255,16 @@
     const r = Math.max(3, W / 140);
     c.lineWidth = 0.8;
     c.strokeStyle = "#ffffff";
-    for (let i = 0; i < n; i++) {
-      c.fillStyle = COLOURS[q.code[base + i]];
-      c.beginPath();
-      c.arc(sx(q.x[base + i]), sy(q.y[base + i]), r, 0, 2 * Math.PI);
-      c.fill();
-      c.stroke();
+    // Two passes: inviting robots last, so that no shut-down robot on the same patch hides them.
+    for (const inviters of [false, true]) {
+      for (let i = 0; i < n; i++) {
+        if ((q.code[base + i] === DATA.inviting_code) !== inviters) continue;
+        c.fillStyle = COLOURS[q.code[base + i]];
+        c.beginPath();
+        c.arc(sx(q.x[base + i]), sy(q.y[base + i]), r, 0, 2 * Math.PI);
+        c.fill();
+        c.stroke();
+      }
     }
     if (selected && panels[selected.panel] === q) {
       const i = selected.robot;
