@@ -5,7 +5,14 @@ from __future__ import annotations
 import pytest
 
 from emoswarm.config import ConfigError
-from emoswarm.heuristics import BUILTIN, STATES, Heuristic, resolve_heuristic
+from emoswarm.heuristics import (
+    BUILTIN,
+    STATES,
+    Heuristic,
+    check_distinct,
+    resolve_heuristic,
+    resolve_heuristics,
+)
 
 
 def test_builtins_are_the_papers():
@@ -61,3 +68,111 @@ def test_mask_matches_invites():
         assert h.mask == bits
         for hunger, lonely, k in [(10, 10, 0), (10, 90, 1), (90, 10, 2), (90, 90, 3)]:
             assert h.invites(hunger, lonely) == bool(bits >> k & 1)
+
+
+# ---- repeated names (issue 10, item 3)
+
+
+def test_repeated_names_are_refused_naming_what_was_given(tmp_path):
+    with pytest.raises(ConfigError, match="'hl' from hl, HL, hunger-loneliness"):
+        resolve_heuristics(["hl", "HL", "hunger-loneliness"])
+    impostor = tmp_path / "impostor.toml"
+    impostor.write_text('name = "hl"\ninvite_states = ["HH-LH"]\n')
+    with pytest.raises(ConfigError, match=f"'hl' from hl, {impostor}"):
+        resolve_heuristics(["hl", str(impostor)])
+    upper = tmp_path / "upper.toml"
+    upper.write_text('name = "RSII"\n')  # names are case-insensitive too
+    with pytest.raises(ConfigError, match="'rsii' from"):
+        resolve_heuristics([str(upper), "rsii"])
+    own = tmp_path / "own.toml"
+    own.write_text('invite_states = ["HH-LH"]\n')
+    assert [h.name for h in resolve_heuristics(["hl", "rs", str(own)])] == ["hl", "rs", "own"]
+    check_distinct(["hl", "rs"])  # distinct names: fine
+
+
+# ---- names are safe slugs (issue 10, item 6)
+
+
+@pytest.mark.parametrize(
+    "name", ["../../evil", "a/b", "", ".hidden", "-x", "has space", "x" * 41, "é", "a.b"]
+)
+def test_unsafe_names_are_refused(tmp_path, name):
+    path = tmp_path / "h.toml"
+    path.write_text(f"name = {name!r}\n".replace("'", '"'))
+    with pytest.raises(ConfigError, match="key 'name'") as err:
+        resolve_heuristic(path)
+    assert "a-z" in str(err.value) and "at most 40" in str(err.value)
+
+
+@pytest.mark.parametrize("name", ["hl2", "lonely-always", "a_b", "0x", "x" * 40, "Mixed-Case"])
+def test_safe_names_are_kept_in_lower_case(name):
+    assert Heuristic(name=name).name == name.lower()
+
+
+def test_a_name_from_the_file_name_must_be_a_slug_too(tmp_path):
+    path = tmp_path / "my heuristic.toml"
+    path.write_text('invite_states = ["HL-LH"]\n')
+    with pytest.raises(ConfigError, match="comes from the file's name"):
+        resolve_heuristic(path)
+
+
+# ---- states are case-insensitive (issue 10, item 19)
+
+
+def test_states_in_any_case(tmp_path):
+    path = tmp_path / "lower.toml"
+    path.write_text('invite_states = ["hl-lh", "Hh-Lh"]\n')
+    assert resolve_heuristic(path).invite_states == frozenset({"HL-LH", "HH-LH"})
+    assert resolve_heuristic("HL") is BUILTIN["hl"] and resolve_heuristic("RsIi") is BUILTIN["rsii"]
+
+
+# ---- the commands refuse repeated and unsafe names with exit 2, writing nothing
+
+
+def _cli(*args):
+    from click.testing import CliRunner
+
+    from emoswarm.cli import main
+
+    return CliRunner().invoke(main, [str(a) for a in args])
+
+
+def test_commands_refuse_repeated_names(tmp_path):
+    impostor = tmp_path / "impostor.toml"
+    impostor.write_text('name = "hl"\ninvite_states = ["HH-LH"]\n')
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text(
+        'scenario = "paper-a"\nheuristics = ["hl", "HL"]\nruns = 2\n[grid]\n"invite.range" = [5]\n'
+    )
+    out = tmp_path / "out"
+    for args in (
+        ["run", "paper-a", "-H", "hl,HL,hunger-loneliness", "-n", "5", "--out", out],
+        ["run", "paper-a", "-H", f"hl,{impostor}", "-n", "5"],
+        ["view", "paper-a", "-H", "rsii,immediate-invite", "--no-open", "--out", out / "v.html"],
+        ["animate", "paper-a", "-H", "hl,hl", "--out", out / "a.gif"],
+        ["sweep", sweep, "--out", out],
+    ):
+        res = _cli(*args)
+        assert res.exit_code == 2, (args, res.output)
+        assert "heuristic names repeat" in res.stderr, res.stderr
+        assert "'hl' from hl, " in res.stderr or "'rsii' from rsii, immediate-invite" in res.stderr
+        assert not out.exists()
+
+
+def test_reproduce_refuses_repeated_names(tmp_path):
+    from emoswarm.study.experiment import Study
+    from emoswarm.study.report import reproduce
+
+    with pytest.raises(ConfigError, match="'hl' from hl, HL"):
+        reproduce(Study(heuristics=("rs", "hl", "HL"), runs=2), tmp_path / "r", progress=False)
+    assert not (tmp_path / "r").exists()
+
+
+def test_commands_refuse_an_unsafe_name(tmp_path):
+    evil = tmp_path / "evil.toml"
+    evil.write_text('name = "../../evil"\ninvite_states = ["HL-LH"]\n')
+    out = tmp_path / "deep" / "out"
+    res = _cli("run", "paper-a", "-H", evil, "-n", "2", "--record", "1", "--out", out)
+    assert res.exit_code == 2 and "key 'name' = '../../evil'" in res.stderr
+    assert "a-z" in res.stderr
+    assert list(tmp_path.iterdir()) == [evil]

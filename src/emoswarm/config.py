@@ -410,6 +410,10 @@ def format_validation_error(exc: ValidationError, source: str, model: Any = None
                 f"  key '{key}': required, but missing" + (f" ({allowed})" if allowed else "")
             )
             continue
+        if not loc or (isinstance(err.get("input"), dict) and err.get("type") == "value_error"):
+            # a check across keys (or of a whole table): its message names the keys
+            lines.append(f"  {key}: {msg.removeprefix('Value error, ')}")
+            continue
         value = err.get("input")
         allowed = _allowed(loc, model)
         line = f"  key '{key}' = {value!r}: {msg}"
