@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import pytest
-
 import math
 import tomllib
 import warnings
 
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
