@@ -104,3 +104,27 @@ def test_listing_commands():
     assert "hl" in out and "HL-LH" in out and "rsii" in out
     cfg = invoke("config", "paper-b", "--set", "invite.range=12").output
     assert "range = 12" in cfg and "[release]" in cfg
+
+
+def test_progress_bar_only_on_a_terminal_unless_asked(tmp_path):
+    args = ["run", "paper-a", "-n", "70", "--set", "steps=20", "--set", "robots.count=5"]
+    quiet = CliRunner().invoke(main, args)  # CliRunner's stderr is not a terminal
+    assert quiet.exit_code == 0, quiet.output
+    assert "run/s" not in quiet.stderr and "70/70" not in quiet.stderr
+    loud = CliRunner().invoke(main, [*args, "--progress"])
+    assert loud.exit_code == 0 and "70/70" in loud.stderr
+
+
+def test_summary_columns_fit_long_names(tmp_path):
+    long = tmp_path / "a-very-long-heuristic-name-indeed.toml"
+    long.write_text('invite_states = ["HL-LH"]\n')
+    res = CliRunner().invoke(main, ["run", "paper-a", "-H", f"{long},rs", "-n", "2",
+                                    "--set", "steps=10"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    lines = [ln for ln in res.output.splitlines() if ln.startswith("paper-a")]
+    assert len(lines) == 2
+    # the columns after the name start at the same place in every line, under the header
+    head = res.output.splitlines()[0]
+    col = head.index("runs")
+    assert all(ln[col - 1] == " " and ln[:col].rstrip() != ln[:col] for ln in lines)
+    assert len({ln.index("    2 ") for ln in lines}) == 1

@@ -63,3 +63,11 @@ def test_efficiency_is_infinite_without_invites():
 def test_load_scenario_is_exported():
     cfg = emoswarm.load_scenario("paper-a", {"robots.count": 30})
     assert isinstance(cfg, emoswarm.Config) and cfg.robots.count == 30
+
+
+def test_zero_runs_is_refused_as_on_the_command_line():
+    from emoswarm.config import ConfigError
+
+    for runs in (0, [], range(0)):
+        with pytest.raises(ConfigError, match="no run to simulate"):
+            emoswarm.simulate("paper-a", heuristic="hl", runs=runs, steps=5)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import tomllib
 from pathlib import Path
 
@@ -322,7 +323,11 @@ def test_cli_sweep_on_the_default_local_cluster(tmp_path, client):
     )
     assert result.exit_code == 0, result.output
     assert "2 points x 2 heuristics x 6 runs = 24 runs in 8 chunks" in result.output
-    assert "dask dashboard: http://127.0.0.1:" in result.output
+    if importlib.util.find_spec("bokeh"):
+        assert "dask dashboard: http://127.0.0.1:" in result.output
+    else:  # no link to a page that cannot be drawn; say how to get it
+        assert "dask dashboard: not available (pip install 'emoswarm[dashboard]'" in result.output
+        assert "http://" not in result.output
     plan = load_sweep(sweep)
     assert_same_runs(read_runs(out, plan), reference(plan))
     assert (out / "plots" / "lines.png").is_file()
@@ -336,7 +341,7 @@ def test_cli_sweep_on_the_default_local_cluster(tmp_path, client):
 def test_cli_unreachable_scheduler_is_exit_2(tmp_path, monkeypatch):
     monkeypatch.setattr("emoswarm.sweep.run.CONNECT_TIMEOUT", 2.0)
     sweep = tmp_path / "s.toml"
-    sweep.write_text('heuristics = ["hl"]\nruns = 2\n[grid]\nsteps = [5]\n')
+    sweep.write_text('scenario = "paper-a"\nheuristics = ["hl"]\nruns = 2\n[grid]\nsteps = [5]\n')
     out = tmp_path / "out"
     args = ["sweep", str(sweep), "--out", str(out), "--scheduler", "tcp://127.0.0.1:9"]
     result = CliRunner().invoke(main, args)
@@ -381,3 +386,66 @@ def test_cli_plots_and_progress_options(tmp_path, client, flags):
     assert (out / "plots" / "lines.png").is_file() == ("--plots" in flags)
     assert ("4/4" in result.output) == ("--progress" in flags)  # tqdm: chunks done / all
     assert "computed 4 of 4 chunks" in result.output
+
+
+# --------------------------------------------------------------------------- messages (issue 10)
+
+
+def test_a_missing_key_is_named_not_the_whole_file(tmp_path):
+    sweep = tmp_path / "s.toml"
+    sweep.write_text('scenario = "paper-a"\nheuristics = ["hl"]\n[grid]\n"invite.range" = [5]\n')
+    with pytest.raises(ConfigError) as err:
+        load_sweep(sweep)
+    text = str(err.value)
+    assert "key 'runs': required, but missing (runs per point and heuristic)" in text
+    assert "invite.range" not in text and "{" not in text
+
+
+def test_scenario_is_required_and_seed_defaults_to_0(tmp_path):
+    data = {k: v for k, v in SMALL.items() if k != "scenario"}
+    with pytest.raises(ConfigError, match="key 'scenario': required, but missing"):
+        plan_sweep(data)
+    plan = plan_sweep({k: v for k, v in SMALL.items() if k != "seed"})
+    assert plan.seed == 0 and plan.describe().endswith("seed 0")
+
+
+def test_describe_counts_in_singular_and_plural():
+    one = plan_sweep({**SMALL, "heuristics": ["hl"], "runs": 1, "grid": {"invite.range": [5]}})
+    assert one.describe() == "1 point x 1 heuristic x 1 run = 1 run in 1 chunk, seed 5"
+
+
+def test_cli_missing_scheduler_file_says_file_not_found(tmp_path):
+    sweep = tmp_path / "s.toml"
+    sweep.write_text('scenario = "paper-a"\nheuristics = ["hl"]\nruns = 2\n[grid]\nsteps = [5]\n')
+    out = tmp_path / "out"
+    for target in ("nofile.json", str(tmp_path / "gone" / "scheduler.json"), "localhost"):
+        args = ["sweep", str(sweep), "--out", str(out), "--scheduler", target]
+        result = CliRunner().invoke(main, args)
+        assert result.exit_code == 2, result.output
+        assert "missing port" not in result.output
+        if target == "localhost":
+            assert "neither an address (tcp://HOST:PORT) nor an existing" in result.output
+        else:
+            assert f"--scheduler {target}: scheduler file not found" in result.output
+        assert not (out / "sweep.toml").exists()
+
+
+class _NoDashboardClient:
+    """A client of a scheduler started with --no-dashboard: no 'dashboard' service."""
+
+    dashboard_link = "http://10.0.0.1:8787/status"
+
+    def scheduler_info(self):
+        return {"services": {}}
+
+
+def test_no_dashboard_link_for_a_scheduler_without_one():
+    from emoswarm.sweep.run import _dashboard
+
+    assert _dashboard(_NoDashboardClient()) is None
+
+    class WithOne(_NoDashboardClient):
+        def scheduler_info(self):
+            return {"services": {"dashboard": 8787}}
+
+    assert _dashboard(WithOne()) == "http://10.0.0.1:8787/status"

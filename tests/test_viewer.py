@@ -178,7 +178,13 @@ def test_animate_from_records(recorded, tmp_path):
         (["view", "nope", "--no-open", "--out", "{tmp}/a.html"], "scenario 'nope'"),
         (["view", "paper-a", "-H", "xx", "--no-open", "--out", "{tmp}/a.html"], "xx"),
         (["view", "paper-a", "--run", "a", "--no-open", "--out", "{tmp}/a.html"], "--run 'a'"),
-        (["view", "paper-a", "--from", "{rec}", "--out", "{tmp}/a.html"], "give one"),
+        (["view", "paper-a", "--from", "{rec}", "--out", "{tmp}/a.html"], "not both"),
+        (["view", "--from", "{rec}", "-H", "hl,HL", "--out", "{tmp}/a.html"], "names repeat"),
+        (["animate", "paper-a", "--frame", "5", "--out", "{tmp}/a.gif"], "--frame 5 with --out"),
+        (
+            ["animate", "paper-a", "--frame", "5", "--out", "{tmp}/a.mp4"],
+            "draws one step as a .png",
+        ),
         (["view", "--from", "{rec}", "--seed", "3", "--out", "{tmp}/a.html"], "--seed"),
         (
             ["view", "--from", "{rec}", "--run", "9", "--out", "{tmp}/a.html"],
@@ -206,3 +212,32 @@ def test_view_writes_a_self_contained_page(recorded, tmp_path):
     assert "default-src 'none'" in page
     data = json.loads(re.search(r'id="emoswarm-data">(.*?)</script>', page, re.S).group(1))
     assert [p["label"] for p in data["panels"]] == ["hl · run 1", "rsii · run 1"]
+
+
+def test_inviting_robots_are_drawn_over_shut_down_ones():
+    from emoswarm.viewer.animate import Scene
+    from emoswarm.viewer.style import palette
+
+    (rp,) = from_simulation("paper-a", ["hl"], [0], 0, {"steps": 2, "robots.count": 4})
+    rec = rp.record
+    behaviour = np.array(rec.behaviour, copy=True)
+    inviting = np.array(rec.inviting, copy=True)
+    behaviour[:, :] = 3  # all shut down ...
+    behaviour[:, 0] = 2  # ... but robot 0, grazing and inviting, on the same place
+    inviting[:, :] = False
+    inviting[:, 0] = True
+    x = np.zeros_like(rec.x)
+    rec = dataclasses.replace(rec, behaviour=behaviour, inviting=inviting, x=x, y=x.copy())
+    scene = Scene([dataclasses.replace(rp, record=rec)], 160)
+    scene.draw(1)
+    faces = scene.panels[0]["robots"].get_facecolors()
+    from matplotlib.colors import to_rgba
+
+    assert tuple(faces[-1]) == pytest.approx(to_rgba(palette()[CATEGORIES.index("inviting")]))
+    assert tuple(faces[0]) == pytest.approx(to_rgba(palette()[CATEGORIES.index("shut down")]))
+    scene.close()
+
+
+def test_viewer_page_draws_inviters_in_a_second_pass():
+    js = (Path(__file__).parents[1] / "src/emoswarm/viewer/static/viewer.js").read_text()
+    assert "for (const inviters of [false, true])" in js

@@ -33,8 +33,13 @@ def main() -> None:
     warnings.formatwarning = _warning_line
 
 
+_FORMAT_WARNING = warnings.formatwarning
+
+
 def _warning_line(message: Any, category: Any, filename: str, lineno: int, line: Any = None) -> str:
-    """A warning (e.g. a release point outside the field) as one line on stderr."""
+    """emoswarm's own warnings (a release point outside the field) as one line on stderr."""
+    if "emoswarm" not in str(filename):
+        return _FORMAT_WARNING(message, category, filename, lineno, line)
     return f"emoswarm: warning: {message}\n"
 
 
