@@ -124,3 +124,42 @@ def test_renderers_escape_and_agree() -> None:
     assert "x\\|y" in render_markdown(rep)
     page = render_html(rep, "t")
     assert "a &lt;b&gt; &amp; <code>c</code>" in page and "<td>1|2</td>" in page
+
+
+def test_headline_shows_both_readings_of_directed_search(study_dir: Path) -> None:
+    md = (study_dir / "report.md").read_text()
+    assert "## Directed search, read both ways" in md
+    assert "unless it locates a closer signal or locates any prey" in md
+    head = (
+        "| `live`: ours [95% CI] | `live`: verdict | `commit`: ours [95% CI] | `commit`: verdict |"
+    )
+    assert head in md
+    # the headline comes before the full claims table
+    assert md.index(head) < md.index("## The claims")
+    commit = pd.read_parquet(study_dir / "readings" / "commit" / "runs.parquet")
+    assert len(commit) == 120  # the same size as the study itself
+    claims = evaluate_claims(commit, seed=5)
+    for claim in claims:
+        assert claim.ours.replace("|", "\\|") in md
+    held = sum(1 for c in claims if c.held)
+    assert f"**{held} of 6** with directed search `commit`" in md
+    long = pd.read_parquet(study_dir / "claims-readings.parquet")
+    assert list(dict.fromkeys(long["reading"])) == ["live", "commit"]
+    got = long[long["reading"] == "commit"].set_index("id")["held"].to_dict()
+    assert got == {c.id: c.held for c in claims}
+
+
+def test_terminal_shows_both_readings(tmp_path: Path) -> None:
+    out = tmp_path / "p"
+    res = CliRunner().invoke(main, [*ARGS, "--runs", "4", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "live: verdict" in res.output and "commit: verdict" in res.output
+
+
+def test_the_other_reading_follows_the_study() -> None:
+    from emoswarm.study.report import reading_studies
+
+    ((name, sub, _),) = reading_studies(Study(overrides={"directed.signal_lost": "commit"}))
+    assert name == "live" and sub.overrides["directed.signal_lost"] == "live"
+    ((name, sub, _),) = reading_studies(Study())
+    assert name == "commit" and sub.runs == 500
