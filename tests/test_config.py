@@ -325,3 +325,15 @@ def test_cli_warns_about_a_release_point_outside_the_field():
     assert res.returncode == 0, res.stderr
     assert res.stderr.startswith("emoswarm: warning: release.points[1] = (60.0, 60.0)")
     assert "outside the field [0, 40] x [0, 40]" in res.stderr
+
+
+@pytest.mark.parametrize("scenario", ["paper-a", "paper-b"])
+def test_shipped_scenarios_give_the_same_runs_as_with_the_old_points(scenario):
+    from emoswarm import simulate
+
+    kw = {"runs": [0, 1, 7], "seed": 3, "steps": 300}
+    new = simulate(scenario, "rsii", **kw)
+    old = simulate(scenario, "rsii", overrides={"release.points": OLD_POINTS[scenario]}, **kw)
+    import pandas as pd
+
+    pd.testing.assert_frame_equal(new, old, check_exact=True)
