@@ -305,6 +305,13 @@ def test_cli_config_shows_units_ranges_defaults_and_the_heuristic(tmp_path):
     path = tmp_path / "shown.toml"
     path.write_text(text)
     assert load_scenario(path) == load_scenario("paper-b", {"field.size": 80.0})
+    # the heuristic's lines, uncommented, are a heuristic file
+    from emoswarm.heuristics import resolve_heuristic
+
+    block = text.split("# ---- pass it with -H", 1)[1].split("\n", 1)[1]
+    h_file = tmp_path / "h.toml"
+    h_file.write_text("".join(ln[2:] + "\n" for ln in block.splitlines()))
+    assert resolve_heuristic(h_file).hunger_threshold == 40.0
     other = _cli("config", "paper-a", "-H", "rsii")
     assert other.exit_code == 0 and "heuristic 'rsii'" in other.output
     assert '# invite_states = ["HH-LH", "HH-LL", "HL-LH", "HL-LL"]' in other.output

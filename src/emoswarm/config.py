@@ -29,6 +29,7 @@ __all__ = [
     "CORNERS",
     "Config",
     "ConfigError",
+    "ConfigWarning",
     "apply_overrides",
     "list_scenarios",
     "load_scenario",
@@ -38,6 +39,10 @@ __all__ = [
 
 class ConfigError(ValueError):
     """A configuration that cannot be used: names the key, the value and what is allowed."""
+
+
+class ConfigWarning(UserWarning):
+    """A configuration that can be used but is probably not meant (a release point outside)."""
 
 
 def _finite(value: Any) -> bool:
@@ -240,7 +245,7 @@ class Config(_Section):
                 warnings.warn(
                     f"release.points[{i}] = {self.release.points[i]!r} is at ({x:g}, {y:g}), "
                     f"outside the field [0, {size:g}] x [0, {size:g}]",
-                    UserWarning,
+                    ConfigWarning,
                     stacklevel=2,
                 )
         return self
@@ -513,7 +518,7 @@ def annotated_toml(model: BaseModel, commented: bool = False) -> str:
     lines: list[str] = []
 
     def comment(text: str, indent: str = "") -> None:
-        for line in textwrap.wrap(text, 96 - len(indent)):
+        for line in textwrap.wrap(text, 96 - len(indent), break_on_hyphens=False):
             lines.append(f"# {indent}{line}")
 
     def emit(obj: BaseModel, table: str | None) -> None:

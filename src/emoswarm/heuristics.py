@@ -63,8 +63,7 @@ class Heuristic(BaseModel):
     )
     invite_states: frozenset[State] = Field(
         default=frozenset(),
-        description="states (of HL-LL, HL-LH, HH-LL, HH-LH; any case) in which a grazing robot "
-        "invites",
+        description="the emotional states in which a grazing robot invites (written in any case)",
     )
     hunger_threshold: float = Field(
         50.0, ge=1, le=100, description="H above it is high, below it low"
@@ -77,7 +76,7 @@ class Heuristic(BaseModel):
         description="the paper's ranges overlap at the threshold: 'low' puts a value equal "
         "to the threshold in the low range, 'high' in the high range",
     )
-    description: str = ""
+    description: str = Field("", description="one line on what the heuristic does")
 
     @field_validator("name", mode="before")
     @classmethod

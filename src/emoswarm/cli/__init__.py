@@ -12,7 +12,7 @@ from typing import Any
 
 import click
 
-from emoswarm.config import ConfigError
+from emoswarm.config import ConfigError, ConfigWarning
 
 
 class _Group(click.Group):
@@ -37,8 +37,8 @@ _FORMAT_WARNING = warnings.formatwarning
 
 
 def _warning_line(message: Any, category: Any, filename: str, lineno: int, line: Any = None) -> str:
-    """emoswarm's own warnings (a release point outside the field) as one line on stderr."""
-    if "emoswarm" not in str(filename):
+    """A configuration's warning (a release point outside the field) as one line on stderr."""
+    if not issubclass(category, ConfigWarning):
         return _FORMAT_WARNING(message, category, filename, lineno, line)
     return f"emoswarm: warning: {message}\n"
 
