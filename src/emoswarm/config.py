@@ -1,6 +1,7 @@
 """The configuration schema: every parameter of the model, with its unit, range and default.
 
-A scenario is a TOML file validated against :class:`Config`. Shipped scenarios live in
+A scenario is a TOML file validated against :class:`Config`; :func:`annotated_toml` writes one
+back with each key's meaning, unit, range and default as comments. Shipped scenarios live in
 ``emoswarm/scenarios/*.toml`` (``paper-a``, ``paper-b``); a user's own file may start from one
 with ``extends = "paper-a"`` and override any key. ``--set KEY=VALUE`` (or a dict of dotted
 keys in the Python API) overrides single keys last. Every open point of the paper (see
@@ -30,7 +31,10 @@ __all__ = [
     "Config",
     "ConfigError",
     "ConfigWarning",
+    "FractionPoint",
+    "annotated_toml",
     "apply_overrides",
+    "describe_field",
     "list_scenarios",
     "load_scenario",
     "parse_value",
