@@ -374,7 +374,7 @@ def test_latin_hypercube_sweep_draws_scattered_heatmaps(tmp_path, client):
 def test_cli_plots_and_progress_options(tmp_path, client, flags):
     sweep = tmp_path / "s.toml"
     sweep.write_text(
-        'heuristics = ["hl"]\nruns = 4\nchunk_runs = 2\n[set]\nsteps = 40\n'
+        'scenario = "paper-a"\nheuristics = ["hl"]\nruns = 4\nchunk_runs = 2\n[set]\nsteps = 40\n'
         '[grid]\n"invite.range" = [5, 30]\n'
     )
     out = tmp_path / "out"
