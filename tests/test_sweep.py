@@ -386,6 +386,7 @@ def test_cli_plots_and_progress_options(tmp_path, client, flags):
     assert (out / "plots" / "lines.png").is_file() == ("--plots" in flags)
     assert ("4/4" in result.output) == ("--progress" in flags)  # tqdm: chunks done / all
     assert "computed 4 of 4 chunks" in result.output
+    assert ("and 1 plot in" in result.output) == ("--plots" in flags)  # not "1 plots"
 
 
 # --------------------------------------------------------------------------- messages (issue 10)
