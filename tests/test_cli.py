@@ -25,8 +25,8 @@ def test_run_writes_table_config_and_records(tmp_path):
     assert len(table) == 12 and set(table["heuristic"]) == {"rs", "hl"}
     assert "paper-a" in res.output and "mean %" in res.output
     assert "steps = 300" in (out / "config.toml").read_text()
-    rec, meta = load_record(out / "records" / "hl" / "run-00001.npz")
-    assert meta["heuristic"] == "hl" and rec.x.shape == (301, 60)
+    rec = load_record(out / "records" / "hl" / "run-00001.npz")
+    assert rec.meta["heuristic"] == "hl" and rec.meta["run"] == 1 and rec.x.shape == (301, 60)
     row = table[(table.heuristic == "hl") & (table.run == 1)].iloc[0]
     assert abs(6000 - rec.prey_left[-1].sum() - row.prey_removed) < 1e-9
     # the written config is a scenario file that reproduces the run

@@ -3,21 +3,29 @@
 Every file is written to a temporary name in its destination folder and renamed into place,
 so an interrupted write leaves either the old file or the new one, never half of one.
 
+``emoswarm run --out DIR`` writes each finished chunk of runs as
+``DIR/chunks/<heuristic>__rFFFFFFF-LLLLLLL.parquet`` (runs F..L), so that an interrupted run
+resumes: :func:`missing_chunks` lists the runs still to compute, :func:`read_run_chunks`
+reads the finished ones back.
+
 A recorded run (``emoswarm run --record K``) is ``records/run-RRRRR.npz``: NumPy arrays
 ``x``, ``y``, ``hunger``, ``loneliness``, ``load`` (float64 [steps+1, robots]), ``behaviour``
 (int8 [steps+1, robots]: 0 random search, 1 directed search, 2 grazing, 3 shut down),
 ``inviting`` (bool [steps+1, robots]), ``prey_left`` (float64 [steps+1, patches]), ``prey_x``,
 ``prey_y`` (float64 [patches]); row 0 is the state at release, row t the state after step t.
 Its ``meta`` entry is a JSON string: scenario, heuristic, seed, run, field size, prey radius,
-invite range, steps, robots and the behaviour names.
+invite range, steps, robots and the behaviour names. :func:`load_record` returns a
+:class:`RecordedRun`: the :class:`~emoswarm.engine.Record` with that ``meta`` as a dict.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import re
 import tempfile
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -28,9 +36,15 @@ import tomli_w
 from emoswarm.engine import BEHAVIOURS, Record
 
 __all__ = [
+    "RecordedRun",
     "atomic_write",
+    "chunk_runs",
+    "finished_runs",
     "load_record",
+    "missing_chunks",
+    "read_run_chunks",
     "read_table",
+    "run_chunk_path",
     "save_record",
     "write_table",
     "write_text",
@@ -85,9 +99,82 @@ def save_record(record: Record, path: Path, meta: dict[str, Any]) -> None:
     atomic_write(path, write)
 
 
-def load_record(path: Path) -> tuple[Record, dict[str, Any]]:
-    """A recorded run and its metadata."""
+@dataclass(frozen=True)
+class RecordedRun(Record):
+    """A recorded run read from disk: the trajectory (a :class:`Record`) and its ``meta``.
+
+    ``meta`` holds what the run was: scenario, heuristic, seed, run, steps, robots, field size,
+    prey radius, invite range and the behaviour names.
+    """
+
+    meta: dict[str, Any] = field(default_factory=dict)
+
+
+def load_record(path: Path) -> RecordedRun:
+    """A recorded run (``.npz`` written by :func:`save_record`) with its metadata as ``.meta``."""
     with np.load(path) as data:
         meta = json.loads(str(data["meta"]))
         arrays = {k: data[k] for k in data.files if k != "meta"}
-    return Record(run=int(meta["run"]), prey_radius=float(meta["prey_radius"]), **arrays), meta
+    return RecordedRun(
+        run=int(meta["run"]), prey_radius=float(meta["prey_radius"]), meta=meta, **arrays
+    )
+
+
+# --------------------------------------------------------------------------- the run folder
+
+#: ``emoswarm run --out DIR`` keeps each finished chunk of runs in ``DIR/chunks/``.
+CHUNKS_DIR = "chunks"
+#: Aimed-at seconds of work per chunk on all threads (the most an interrupt loses); the rows
+#: do not depend on it.
+CHUNK_SECONDS = 5.0
+#: CPU seconds per robot-step, roughly (paper-a: about 4 ms a run on one core); sizes chunks.
+SECONDS_PER_ROBOT_STEP = 5.0e-8
+MAX_CHUNK_RUNS = 100
+_CHUNK_NAME = re.compile(r"^(?P<h>.+)__r(?P<first>\d{7})-(?P<last>\d{7})\.parquet$")
+
+
+def chunk_runs(steps: int, robots: int, threads: int) -> int:
+    """Runs per chunk: about CHUNK_SECONDS of work on ``threads`` threads, 1 .. 100."""
+    per_run = max(steps * robots * SECONDS_PER_ROBOT_STEP, 1e-9)
+    return max(1, min(MAX_CHUNK_RUNS, int(CHUNK_SECONDS * threads / per_run)))
+
+
+def run_chunk_path(out: Path, heuristic: str, first: int, last: int) -> Path:
+    return Path(out) / CHUNKS_DIR / f"{heuristic}__r{first:07d}-{last:07d}.parquet"
+
+
+def finished_runs(out: Path, heuristic: str) -> dict[Path, range]:
+    """The chunk files of ``heuristic`` in ``out/chunks`` and the runs each holds."""
+    found: dict[Path, range] = {}
+    folder = Path(out) / CHUNKS_DIR
+    if not folder.is_dir():
+        return found
+    for path in sorted(folder.glob("*.parquet")):
+        m = _CHUNK_NAME.match(path.name)
+        if m and m["h"] == heuristic:
+            found[path] = range(int(m["first"]), int(m["last"]) + 1)
+    return found
+
+
+def missing_chunks(out: Path, heuristic: str, runs: int, size: int) -> list[range]:
+    """The runs 0 .. runs-1 not yet in a chunk file, as contiguous ranges of at most ``size``."""
+    have = {r for span in finished_runs(out, heuristic).values() for r in span}
+    todo: list[range] = []
+    start = None
+    for r in range(runs + 1):
+        gap = r < runs and r not in have
+        if gap and start is None:
+            start = r
+        if start is not None and (not gap or r - start == size):
+            todo.append(range(start, r))
+            start = r if gap else None
+    return todo
+
+
+def read_run_chunks(out: Path, heuristic: str) -> pd.DataFrame:
+    """Every finished row of ``heuristic`` in ``out/chunks``, ordered by run."""
+    parts = [read_table(p) for p in finished_runs(out, heuristic)]
+    if not parts:
+        raise FileNotFoundError(f"{Path(out) / CHUNKS_DIR}: no chunk of {heuristic}")
+    table = pd.concat(parts, ignore_index=True)
+    return table.sort_values("run", kind="stable").reset_index(drop=True)

@@ -2,6 +2,7 @@
 
 Every command validates all of its input before it writes anything; a bad configuration,
 option or path exits with status 2 and a message naming the key, the value and what is allowed.
+Ctrl-C exits with status 130 and says what was kept and how to resume, without a traceback.
 """
 
 from __future__ import annotations
@@ -11,11 +12,13 @@ from typing import Any
 
 import click
 
+from emoswarm.cli.common import EXIT_INTERRUPTED, Interrupted, interrupted_message
 from emoswarm.config import ConfigError
 
 
 class _Group(click.Group):
-    """Turns a ConfigError anywhere below into a clean message and exit status 2."""
+    """A ConfigError anywhere below: a clean message and exit status 2; Ctrl-C: what was kept
+    and exit status 130."""
 
     def invoke(self, ctx: click.Context) -> Any:
         try:
@@ -23,6 +26,10 @@ class _Group(click.Group):
         except ConfigError as exc:
             click.echo(f"emoswarm: error: {exc}", err=True)
             sys.exit(2)
+        except (KeyboardInterrupt, Interrupted) as exc:
+            click.echo("", err=True)
+            click.echo(interrupted_message(exc), err=True)
+            sys.exit(EXIT_INTERRUPTED)
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})

@@ -7,20 +7,35 @@ from importlib.metadata import version
 from pathlib import Path
 
 import click
+import numba
 import pandas as pd
 import tomli_w
+from tqdm.auto import tqdm
 
 from emoswarm.cli.common import (
-    check_out_dir,
+    force_option,
+    interruptible,
     parse_sets,
+    runs_option,
     seed_option,
     set_option,
     split_heuristics,
 )
-from emoswarm.config import ConfigError, list_scenarios
-from emoswarm.heuristics import ALIASES, BUILTIN, STATES
+from emoswarm.config import Config, ConfigError, list_scenarios
+from emoswarm.engine import make_params
+from emoswarm.heuristics import ALIASES, BUILTIN, STATES, Heuristic
+from emoswarm.outdir import claim
 from emoswarm.simulate import resolve, simulate_result
-from emoswarm.store import save_record, write_table, write_toml
+from emoswarm.store import (
+    chunk_runs,
+    finished_runs,
+    missing_chunks,
+    read_run_chunks,
+    run_chunk_path,
+    save_record,
+    write_table,
+    write_toml,
+)
 from emoswarm.study.stats import summarize
 
 
@@ -51,14 +66,15 @@ def format_summary(summary: pd.DataFrame) -> str:
     show_default=True,
     help="Heuristic name (hl, rs, rsii or a long name), a TOML file, or a comma list.",
 )
-@click.option("--runs", "-n", type=click.IntRange(1), default=500, show_default=True)
-@seed_option
+@runs_option("heuristic")
+@seed_option()
 @click.option(
     "--out",
     "-o",
     type=click.Path(path_type=Path),
     default=None,
-    help="Folder for runs.parquet, config.toml and records/; without it only the summary prints.",
+    help="Folder for runs.parquet, config.toml, run.toml, chunks/ and records/; run again to "
+    "resume. Without it only the summary prints.",
 )
 @set_option
 @click.option(
@@ -67,7 +83,7 @@ def format_summary(summary: pd.DataFrame) -> str:
     default=0,
     help="Also save the full trajectory of the first K runs (records/<heuristic>/run-R.npz).",
 )
-@click.option("--force", is_flag=True, help="Overwrite results already in --out.")
+@force_option
 @click.option("--threads", type=click.IntRange(1), default=None, help="Cap on compute threads.")
 @click.option("--progress/--no-progress", default=True, help="Show a progress bar.")
 def run(
@@ -82,56 +98,105 @@ def run(
     threads: int | None,
     progress: bool,
 ) -> None:
-    """Simulate RUNS runs of SCENARIO (a shipped name or a TOML file) and summarise them."""
+    """Simulate RUNS runs of SCENARIO (a shipped name or a TOML file) and summarise them.
+
+    With --out, each finished chunk of runs is kept on disk: after Ctrl-C or a crash the same
+    command continues where it stopped and ends with the same table as a run straight through.
+    """
     overrides = parse_sets(sets)
     names = split_heuristics(heuristic)
     resolved = [resolve(scenario, h, overrides) for h in names]
+    for cfg, h in resolved:
+        make_params(cfg, h)  # the engine's own checks (the prey layout fits), before any write
     if record > runs:
         raise ConfigError(f"--record {record}: at most --runs ({runs}) runs can be recorded")
     if record and out is None:
         raise ConfigError("--record needs --out: records are written to OUT/records/")
-    if out is not None:
-        check_out_dir(out, ("runs.parquet", "config.toml", "run.toml", "records"), force)
-    results = [
-        simulate_result(cfg, h, runs, seed, record=record, threads=threads, progress=progress)
-        for cfg, h in resolved
-    ]
-    table = pd.concat([r.table for r in results], ignore_index=True)
-    if out is not None:
-        config = resolved[0][0]
-        for res in results:
-            for rec in res.records:
-                meta = {
-                    "scenario": config.name,
-                    "heuristic": res.heuristic.name,
-                    "seed": seed,
-                    "steps": config.steps,
-                    "robots": config.robots.count,
-                    "field_size": config.field.size,
-                    "invite_range": config.invite.range,
-                }
-                save_record(
-                    rec, out / "records" / res.heuristic.name / f"run-{rec.run:05d}.npz", meta
-                )
-        write_toml(config.to_dict(), out / "config.toml")
-        write_toml(
-            {
-                "emoswarm": version("emoswarm"),
-                "scenario": scenario,
-                "seed": seed,
-                "runs": runs,
-                "overrides": overrides,
-                "heuristics": {
-                    h.name: h.model_dump(mode="json") | {"invite_states": sorted(h.invite_states)}
-                    for _, h in resolved
-                },
-            },
-            out / "run.toml",
-        )
-        write_table(table, out / "runs.parquet")
+    if out is None:
+        results = [
+            simulate_result(cfg, h, runs, seed, threads=threads, progress=progress)
+            for cfg, h in resolved
+        ]
+        table = pd.concat([r.table for r in results], ignore_index=True)
+        click.echo(format_summary(summarize(table)))
+        return
+    invocation = {
+        "scenario": scenario,
+        "seed": seed,
+        "runs": runs,
+        "record": record,
+        "overrides": overrides,
+        "heuristics": {h.name: _heuristic_data(h) for _, h in resolved},
+    }
+    identity = {**invocation, "config": resolved[0][0].to_dict()}
+    with claim(out, "run", identity, force=force) as folder:
+        if folder.resumed:
+            done = sum(_done(out, h.name) for _, h in resolved)
+            click.echo(f"resuming {out}: {done} of {runs * len(resolved)} runs done")
+        with interruptible(lambda: _kept(out, resolved, runs)):
+            table = _run_into(out, resolved, invocation, runs, seed, record, threads, progress)
     click.echo(format_summary(summarize(table)))
-    if out is not None:
-        click.echo(f"wrote {out / 'runs.parquet'} ({len(table)} rows)")
+    click.echo(f"wrote {out / 'runs.parquet'} ({len(table)} rows)")
+
+
+def _heuristic_data(h: Heuristic) -> dict:
+    return h.model_dump(mode="json") | {"invite_states": sorted(h.invite_states)}
+
+
+def _done(out: Path, heuristic: str) -> int:
+    return sum(len(span) for span in finished_runs(out, heuristic).values())
+
+
+def _kept(out: Path, resolved: list[tuple[Config, Heuristic]], runs: int) -> str:
+    per = [f"{h.name} {_done(out, h.name)}" for _, h in resolved]
+    total = sum(_done(out, h.name) for _, h in resolved)
+    return (
+        f"Kept {total} of {runs * len(resolved)} runs in {out / 'chunks'}/ "
+        f"({', '.join(per)} of {runs} each)."
+    )
+
+
+def _run_into(
+    out: Path,
+    resolved: list[tuple[Config, Heuristic]],
+    invocation: dict,
+    runs: int,
+    seed: int,
+    record: int,
+    threads: int | None,
+    progress: bool,
+) -> pd.DataFrame:
+    """Compute the runs missing from ``out/chunks`` chunk by chunk, then write runs.parquet."""
+    config = resolved[0][0]
+    write_toml(config.to_dict(), out / "config.toml")
+    write_toml({"emoswarm": version("emoswarm"), **invocation}, out / "run.toml")
+    size = chunk_runs(config.steps, config.robots.count, threads or numba.get_num_threads())
+    todo = {h.name: missing_chunks(out, h.name, runs, size) for _, h in resolved}
+    left = sum(len(span) for spans in todo.values() for span in spans)
+    meta = {
+        "scenario": config.name,
+        "seed": seed,
+        "steps": config.steps,
+        "robots": config.robots.count,
+        "field_size": config.field.size,
+        "invite_range": config.invite.range,
+    }
+    with tqdm(total=runs * len(resolved), initial=runs * len(resolved) - left, unit="run",
+              desc="run", disable=not progress, dynamic_ncols=True) as bar:  # fmt: skip
+        for cfg, h in resolved:
+            for span in todo[h.name]:
+                k = max(0, min(record - span.start, len(span)))
+                res = simulate_result(cfg, h, span, seed, record=k, threads=threads)
+                for rec in res.records:
+                    path = out / "records" / h.name / f"run-{rec.run:05d}.npz"
+                    save_record(rec, path, {**meta, "heuristic": h.name})
+                # last: a chunk's table on disk marks its runs (and their records) finished
+                write_table(res.table, run_chunk_path(out, h.name, span.start, span.stop - 1))
+                bar.set_postfix_str(h.name, refresh=False)
+                bar.update(len(span))
+    table = pd.concat([read_run_chunks(out, h.name) for _, h in resolved], ignore_index=True)
+    write_table(table, out / "runs.parquet")
+    return table
 
 
 @click.command()

@@ -163,7 +163,8 @@ def from_records(
                     f"--run {r}: not recorded for {name} in {folder}; recorded runs: "
                     f"{', '.join(map(str, have))}"
                 )
-            rec, meta = load_record(folder / "records" / name / f"run-{r:05d}.npz")
+            rec = load_record(folder / "records" / name / f"run-{r:05d}.npz")
+            meta = rec.meta
             out.append(
                 Replay(
                     scenario=str(meta.get("scenario", "")),
