@@ -38,7 +38,7 @@ def test_run_writes_table_config_and_records(tmp_path):
     assert (t2["prey_removed"].to_numpy() == hl["prey_removed"].to_numpy()).all()
 
 
-def test_refuses_to_overwrite_without_force(tmp_path):
+def test_same_run_resumes_another_is_refused_without_force(tmp_path):
     out = tmp_path / "a"
     args = [
         "run",
@@ -52,11 +52,18 @@ def test_refuses_to_overwrite_without_force(tmp_path):
         "--no-progress",
     ]
     assert invoke(*args).exit_code == 0
-    before = (out / "runs.parquet").read_bytes()
-    res = invoke(*args)
-    assert res.exit_code == 2 and "--force" in res.stderr
-    assert (out / "runs.parquet").read_bytes() == before
-    assert invoke(*args, "--force").exit_code == 0
+    before = pd.read_parquet(out / "runs.parquet")
+    again = invoke(*args)  # the same command: nothing left to compute, the same table
+    assert (
+        again.exit_code == 0 and "resuming" in again.output and "2 of 2 runs done" in again.output
+    )
+    pd.testing.assert_frame_equal(pd.read_parquet(out / "runs.parquet"), before)
+    other = CliRunner().invoke(main, [*args[:3], "3", *args[4:]])
+    assert other.exit_code == 2 and "--force" in other.stderr and "runs 2 (asked 3)" in other.stderr
+    pd.testing.assert_frame_equal(pd.read_parquet(out / "runs.parquet"), before)
+    forced = invoke(*args[:3], "3", *args[4:], "--force")
+    assert forced.exit_code == 0 and "resuming" not in forced.output
+    assert len(pd.read_parquet(out / "runs.parquet")) == 3
 
 
 ERRORS = [

@@ -96,30 +96,31 @@ def _fingerprint(identity: Mapping[str, Any]) -> str:
     return hashlib.sha256(_canonical(_strip_none(identity)).encode("utf-8")).hexdigest()
 
 
-def check_writable(path: Path, option: str = "--out") -> None:
+def check_writable(path: Path, option: str = "--out", target: Path | None = None) -> None:
     """Raise ConfigError unless ``path`` is a writable folder or one that can be created.
 
     Writes nothing: it probes the nearest existing folder with a temporary folder of its own,
-    removed at once (a permission check alone passes for root on ``/proc``).
+    removed at once (a permission check alone passes for root on ``/proc``). Messages name
+    ``target`` (a file to be written in ``path``) when given.
     """
     path = Path(path)
+    shown = target if target is not None else path
     if path.exists() and not path.is_dir():
-        raise ConfigError(f"{option} {path}: exists and is not a folder")
+        what = "exists" if shown == path else f"{path} exists"
+        raise ConfigError(f"{option} {shown}: {what} and is not a folder")
     base = path
-    while not base.exists():
-        if base.parent == base:
-            break
+    while not base.exists() and base.parent != base:
         base = base.parent
     if not base.is_dir():
         raise ConfigError(
-            f"{option} {path}: cannot create it, because {base} is a file, not a folder"
+            f"{option} {shown}: cannot create {path}, because {base} is a file, not a folder"
         )
     try:
         probe = tempfile.mkdtemp(prefix=".emoswarm-probe-", dir=base)
         os.rmdir(probe)
     except OSError as exc:
-        where = "write in it" if base == path else f"create folders in {base}"
-        raise ConfigError(f"{option} {path}: cannot {where} ({exc.strerror or exc})") from None
+        where = f"write in {base}" if base == path else f"create folders in {base}"
+        raise ConfigError(f"{option} {shown}: cannot {where} ({exc.strerror or exc})") from None
 
 
 def _read_marker(path: Path) -> dict[str, Any] | None:
@@ -262,11 +263,19 @@ def claim(
     check_writable(path, option)
     if _read_marker(path) is None and _content(path):
         raise _foreign(path, option)  # before anything is written in it
+    created = path if not path.exists() else None
+    while created is not None and not created.parent.exists():
+        created = created.parent
     try:
         (path / MARK_DIR).mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ConfigError(f"{option} {path}: cannot create it ({exc.strerror or exc})") from None
-    lock = _lock(path, option)
+    try:
+        lock = _lock(path, option)
+    except ConfigError:
+        _undo(path, created, marked=False)
+        raise
+    fresh = False
     try:
         marker = _read_marker(path)  # again, now that no other process can change it
         same = (
@@ -281,6 +290,7 @@ def claim(
         if force and marker is not None:
             _empty(path)
         resumed = same and not force
+        fresh = not resumed
         write_text(
             f"pid {os.getpid()}, emoswarm {kind}, since {time.strftime('%Y-%m-%d %H:%M:%S')}\n",
             path / MARK_DIR / OWNER,
@@ -297,8 +307,21 @@ def claim(
                 path / MARK_DIR / MARKER,
             )
         yield OutputFolder(path, kind, identity, resumed)
+    except ConfigError:
+        # refused before or without results (say, an unreachable scheduler): leave no trace
+        if not _content(path):
+            _undo(path, created, marked=fresh)
+        raise
     finally:
         lock.release()
+
+
+def _undo(path: Path, created: Path | None, marked: bool) -> None:
+    """Remove what a claim that came to nothing made: the folders it created, or its mark."""
+    if created is not None and not _content(path):
+        shutil.rmtree(created, ignore_errors=True)
+    elif marked:
+        shutil.rmtree(path / MARK_DIR, ignore_errors=True)
 
 
 def check_file_target(path: Path, force: bool = False, option: str = "--out") -> None:
@@ -310,7 +333,7 @@ def check_file_target(path: Path, force: bool = False, option: str = "--out") ->
     path = Path(path)
     if path.is_dir():
         raise ConfigError(f"{option} {path}: is a folder; name a file")
-    check_writable(path.parent if str(path.parent) else Path("."), option)
+    check_writable(path.parent, option, target=path)
     if path.exists() and not force:
         owner = owner_of(path.parent)
         if owner is not None:

@@ -7,14 +7,21 @@ from pathlib import Path
 
 import click
 
-from emoswarm.cli.common import parse_sets, seed_option, set_option
-from emoswarm.study.experiment import Study
+from emoswarm.cli.common import (
+    force_option,
+    interruptible,
+    parse_sets,
+    runs_option,
+    seed_option,
+    set_option,
+)
+from emoswarm.outdir import claim
+from emoswarm.study.experiment import READINGS, Study
 
 
 @click.command()
-@click.option("--runs", "-n", type=click.IntRange(2), default=500, show_default=True,
-              help="Runs per (case, heuristic) cell.")  # fmt: skip
-@seed_option
+@runs_option("(case, heuristic) cell", default=500, minimum=2)
+@seed_option()
 @click.option(
     "--out",
     "-o",
@@ -32,7 +39,7 @@ from emoswarm.study.experiment import Study
 )
 @click.option("--sensitivity-runs", type=click.IntRange(2), default=200, show_default=True,
               help="Runs per cell in the sensitivity studies.")  # fmt: skip
-@click.option("--force", is_flag=True, help="Replace a study with other parameters in --out.")
+@force_option
 @click.option("--threads", type=click.IntRange(1), default=None, help="Cap on compute threads.")
 @click.option("--progress/--no-progress", default=True, help="Show a progress bar.")
 def reproduce(
@@ -51,31 +58,51 @@ def reproduce(
     Resumable: finished (case, heuristic) cells in --out are kept, and a study interrupted
     at any point and started again ends identical to one run straight through.
     """
-    from emoswarm.study.report import claims_text, sensitivity_table
+    from emoswarm.study.report import check_outputs, claims_text, sensitivity_table
     from emoswarm.study.report import reproduce as run_reproduction
 
     study = Study(runs=runs, seed=seed, overrides=parse_sets(sets))
+    sens_runs = sensitivity_runs if sensitivity else None
+    check_outputs(study, out, force, sens_runs)  # every refusal before anything is written
     words = ["emoswarm", "reproduce", "--runs", str(runs), "--seed", str(seed), "--out", str(out)]
     for item in sets:
         words += ["--set", item]
     if sensitivity:
         words += ["--sensitivity", "--sensitivity-runs", str(sensitivity_runs)]
     command = shlex.join(words)
-    result = run_reproduction(
-        study,
-        out,
-        force=force,
-        progress=progress,
-        threads=threads,
-        sensitivity_runs=sensitivity_runs if sensitivity else None,
-        command=command,
-    )
+    with claim(out, "reproduce", study.params(), force=force) as folder:
+        if folder.resumed:
+            click.echo(f"resuming {out}: {_cells_done(out)} of {len(study.cells())} cells done")
+        with interruptible(lambda: _kept(out, study, sens_runs is not None)):
+            result = run_reproduction(
+                study,
+                out,
+                force=force,
+                progress=progress,
+                threads=threads,
+                sensitivity_runs=sens_runs,
+                command=command,
+            )
     click.echo(claims_text(result.claims))
     if result.sensitivity is not None:
         click.echo("")
         click.echo(f"sensitivity ({sensitivity_runs} runs per cell):")
         click.echo(sensitivity_table(result.sensitivity).to_string(index=False))
     click.echo(f"wrote {out / 'report.md'}, {out / 'report.html'} and {out / 'runs.parquet'}")
+
+
+def _cells_done(folder: Path) -> int:
+    cells = folder / "cells"
+    return len(list(cells.glob("*.parquet"))) if cells.is_dir() else 0
+
+
+def _kept(out: Path, study: Study, sensitivity: bool) -> str:
+    text = f"Kept {_cells_done(out)} of {len(study.cells())} cells in {out / 'cells'}/"
+    if sensitivity and (out / "sensitivity").is_dir():
+        done = sum(_cells_done(d) for d in (out / "sensitivity").iterdir() if d.is_dir())
+        total = len(READINGS) * len(study.cells())
+        text += f", and {done} of {total} sensitivity cells in {out / 'sensitivity'}/"
+    return text + "."
 
 
 COMMANDS = (reproduce,)

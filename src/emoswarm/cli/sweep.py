@@ -9,8 +9,17 @@ from pathlib import Path
 import click
 import pandas as pd
 
+from emoswarm.cli.common import (
+    force_option,
+    interruptible,
+    parse_sets,
+    runs_option,
+    seed_option,
+    set_option,
+)
 from emoswarm.config import ConfigError
 from emoswarm.sweep import load_sweep, run_sweep
+from emoswarm.sweep.run import finished_chunks
 
 
 def format_sweep_summary(summary: pd.DataFrame, keys: tuple[str, ...]) -> str:
@@ -43,6 +52,10 @@ def _short(value: object) -> str:
     required=True,
     help="Folder for runs/, sweep.toml, summary.parquet and plots/; run again to resume.",
 )
+@runs_option("point and heuristic", default=None)
+@seed_option(default=None, unset="the sweep file's seed")
+@set_option
+@force_option
 @click.option(
     "--scheduler",
     metavar="ADDRESS",
@@ -61,28 +74,43 @@ def _short(value: object) -> str:
 def sweep(
     sweep_file: Path,
     out: Path,
+    runs: int | None,
+    seed: int | None,
+    sets: tuple[str, ...],
+    force: bool,
     scheduler: str | None,
     workers: int | None,
     plots: bool,
     progress: bool,
 ) -> None:
-    """Run the parameter sweep described in SWEEP_FILE (TOML) into --out."""
+    """Run the parameter sweep described in SWEEP_FILE (TOML) into --out.
+
+    --runs and --seed replace the file's; --set KEY=VALUE adds to its [set] (a key the file
+    sweeps cannot be set).
+    """
     if scheduler is not None and workers is not None:
         raise ConfigError(
             "--workers is for the LocalCluster; with --scheduler the cluster has its own"
         )
-    plan = load_sweep(sweep_file)
+    replace: dict = {"set": parse_sets(sets)} if sets else {}
+    if runs is not None:
+        replace["runs"] = runs
+    if seed is not None:
+        replace["seed"] = seed
+    plan = load_sweep(sweep_file, replace)
     click.echo(f"sweep: {plan.describe()}")
     start = time.perf_counter()
-    report = run_sweep(
-        plan,
-        out,
-        scheduler=scheduler,
-        workers=workers,
-        progress=progress,
-        plots=plots,
-        echo=click.echo,
-    )
+    with interruptible(lambda: _kept(out)):
+        report = run_sweep(
+            plan,
+            out,
+            scheduler=scheduler,
+            workers=workers,
+            progress=progress,
+            plots=plots,
+            echo=click.echo,
+            force=force,
+        )
     elapsed = time.perf_counter() - start
     assert report.summary is not None
     click.echo(format_sweep_summary(report.summary, plan.keys))
@@ -91,6 +119,11 @@ def sweep(
         f"wrote {out / 'runs'}/, {out / 'summary.parquet'}"
         + (f" and {len(report.plots)} plots in {out / 'plots'}/" if report.plots else "")
     )
+
+
+def _kept(out: Path) -> str:
+    have, planned = finished_chunks(out)
+    return f"Kept {have} of {planned} chunks in {out / 'runs'}/."
 
 
 COMMANDS = (sweep,)

@@ -9,8 +9,9 @@ from pathlib import Path
 
 import click
 
-from emoswarm.cli.common import parse_sets, set_option, split_heuristics
+from emoswarm.cli.common import parse_sets, seed_option, set_option, split_heuristics
 from emoswarm.config import ConfigError
+from emoswarm.outdir import check_file_target, check_writable
 from emoswarm.viewer.replay import Replay, from_records, from_simulation
 
 
@@ -44,12 +45,7 @@ def _source_options(f: Callable) -> Callable:
         default=None,
         help="Run index, or a comma list shown side by side [default: 0, or the first recorded].",
     )(f)
-    f = click.option(
-        "--seed",
-        type=click.IntRange(0, 2**63 - 1),
-        default=None,
-        help="Seed of the random stream [default: 0].",
-    )(f)
+    f = seed_option(default=None, unset="0")(f)
     f = click.option(
         "--heuristic",
         "-H",
@@ -83,6 +79,15 @@ def _replays(
         raise ConfigError("name a SCENARIO (see `emoswarm scenarios`) or give --from DIR")
     names = split_heuristics(heuristic or "hl")
     return from_simulation(scenario, names, runs or [0], seed or 0, parse_sets(sets))
+
+
+def _file_force_option(f: Callable) -> Callable:
+    return click.option(
+        "--force",
+        is_flag=True,
+        help="Replace --out even when it is a file in another command's output folder "
+        "(e.g. a figure of `emoswarm reproduce`).",
+    )(f)
 
 
 def _default_name(replays: list[Replay], suffix: str) -> Path:
@@ -130,6 +135,7 @@ def _default_name(replays: list[Replay], suffix: str) -> Path:
     default=None,
     help="With a .png --out: the step drawn [last].",
 )
+@_file_force_option
 @click.option("--progress/--no-progress", default=True, help="Show a progress bar.")
 def animate(
     scenario: str | None,
@@ -143,6 +149,7 @@ def animate(
     every: int,
     size: int,
     frame: int | None,
+    force: bool,
     progress: bool,
 ) -> None:
     """Render a run of SCENARIO (or a recorded run, --from DIR) as a GIF or MP4."""
@@ -150,6 +157,7 @@ def animate(
     from emoswarm.viewer.animate import check_animation_path
 
     check_animation_path(out)
+    check_file_target(out, force)  # before any compute
     replays = _replays(scenario, heuristic, seed, run, sets, from_dir)
     frames = render(replays, out, fps=fps, every=every, size=size, progress=progress, frame=frame)
     click.echo(f"wrote {out} ({frames} frames, {out.stat().st_size / 1e6:.2f} MB)")
@@ -165,6 +173,7 @@ def animate(
     help="The HTML file [default: SCENARIO-HEURISTIC-seedS-runR.html here]; replaced if it exists.",
 )
 @click.option("--open/--no-open", "open_", default=True, help="Open it in the default browser.")
+@_file_force_option
 def view(
     scenario: str | None,
     heuristic: str | None,
@@ -174,14 +183,21 @@ def view(
     from_dir: Path | None,
     out: Path | None,
     open_: bool,
+    force: bool,
 ) -> None:
     """Write an interactive replay of a run as one self-contained HTML file, and open it."""
     from emoswarm.viewer.html import write_html
 
     if out is not None and out.suffix.lower() not in (".html", ".htm"):
         raise ConfigError(f"--out {out}: the replay is an HTML page; allowed: .html, .htm")
+    if out is not None:
+        check_file_target(out, force)  # before any compute
+    else:
+        check_writable(Path("."))
     replays = _replays(scenario, heuristic, seed, run, sets, from_dir)
-    out = out or _default_name(replays, ".html")
+    if out is None:
+        out = _default_name(replays, ".html")
+        check_file_target(out, force)
     size = write_html(replays, out)
     click.echo(f"wrote {out} ({size / 1e6:.2f} MB)")
     if open_ and not webbrowser.open(out.resolve().as_uri()):

@@ -48,6 +48,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from emoswarm.config import Config, ConfigError, format_validation_error, load_scenario
 from emoswarm.engine import make_params
 from emoswarm.heuristics import Heuristic, resolve_heuristic
+from emoswarm.outdir import MARK_DIR
 from emoswarm.simulate import resolve
 from emoswarm.store import write_toml
 
@@ -372,8 +373,13 @@ def plan_sweep(
     )
 
 
-def load_sweep(path: Path | str) -> SweepPlan:
-    """Read, validate and plan a sweep file."""
+def load_sweep(path: Path | str, replace: dict[str, Any] | None = None) -> SweepPlan:
+    """Read, validate and plan a sweep file.
+
+    ``replace`` overrides the file's top-level keys (``runs``, ``seed``: the command line's
+    ``--runs``, ``--seed``), except ``set``, whose dotted keys are added to the file's [set]
+    (``--set``).
+    """
     path = Path(path)
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
@@ -381,6 +387,12 @@ def load_sweep(path: Path | str) -> SweepPlan:
         raise ConfigError(f"cannot read sweep file '{path}': {exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"sweep file '{path}' is not valid TOML: {exc}") from None
+    for key, value in (replace or {}).items():
+        if key == "set":
+            base = data.get("set", {})
+            data["set"] = {**(_flatten(base) if isinstance(base, dict) else {}), **value}
+        else:
+            data[key] = value
     return plan_sweep(data, base_dir=path.parent, source=f"sweep file '{path}'")
 
 
@@ -414,7 +426,7 @@ def prepare_out(plan: SweepPlan, out: Path) -> tuple[SweepPlan, bool]:
         raise ConfigError(f"--out {out}: exists and is not a folder")
     stored = _stored_plan(out)
     if stored is None:
-        if out.is_dir() and any(out.iterdir()):
+        if out.is_dir() and any(p.name != MARK_DIR for p in out.iterdir()):
             raise ConfigError(
                 f"--out {out}: the folder is not empty and holds no {PLAN_FILE}; "
                 "give a new or empty folder"
@@ -423,8 +435,8 @@ def prepare_out(plan: SweepPlan, out: Path) -> tuple[SweepPlan, bool]:
     if stored.get("fingerprint") != plan.fingerprint:
         raise ConfigError(
             f"--out {out} holds a different sweep (its {PLAN_FILE} differs in: "
-            f"{_differences(stored, plan.spec)}); give another --out, or delete the folder "
-            "to start this sweep afresh"
+            f"{_differences(stored, plan.spec)}); give another --out, or pass --force to "
+            "start this sweep afresh"
         )
     try:
         chunks = tuple(Chunk.parse(name) for name in stored.get("chunks", []))

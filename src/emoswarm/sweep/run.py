@@ -7,8 +7,13 @@ resumes where it stopped (see :mod:`emoswarm.sweep.plan` for the chunks and the 
 from __future__ import annotations
 
 import importlib.util
+import logging
 import os
+import signal
+import threading
+import tomllib
 import uuid
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,9 +23,19 @@ import pandas as pd
 
 from emoswarm.config import Config, ConfigError
 from emoswarm.heuristics import Heuristic
+from emoswarm.outdir import claim, folder_kind
 from emoswarm.simulate import simulate
 from emoswarm.store import write_table
-from emoswarm.sweep.plan import SUMMARY_FILE, Chunk, SweepPlan, chunk_path, prepare_out, write_plan
+from emoswarm.sweep.plan import (
+    PLAN_FILE,
+    RUNS_DIR,
+    SUMMARY_FILE,
+    Chunk,
+    SweepPlan,
+    chunk_path,
+    prepare_out,
+    write_plan,
+)
 from emoswarm.sweep.summary import read_runs, summarize_sweep
 
 #: How long to keep trying to reach a --scheduler before giving up [seconds].
@@ -67,15 +82,27 @@ def _local_cluster(workers: int | None) -> Any:
     from distributed import LocalCluster
 
     n = workers or len(os.sched_getaffinity(0))
-    return LocalCluster(
-        n_workers=n,
-        threads_per_worker=1,  # one run-chunk per core; Numba also runs on one thread per task
-        processes=True,
-        host="127.0.0.1",
-        dashboard_address="127.0.0.1:0",
-        # No NUMBA_NUM_THREADS here: the Nanny's env reaches Numba after its thread pool
-        # started, and a compile then fails; compute_chunk caps Numba at one thread instead.
-    )
+    # Ctrl-C in a terminal reaches every process of its group: worker processes started while
+    # SIGINT is ignored keep ignoring it (across exec, and Python leaves it so), so only this
+    # process sees it, stops the sweep, and closes the workers itself, with no worker tracebacks.
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        return LocalCluster(
+            n_workers=n,
+            threads_per_worker=1,  # one run-chunk per core; Numba also runs one thread a task
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address="127.0.0.1:0",
+            # Only critical worker logs: a task that fails raises in this process anyway, and
+            # closing mid-task (Ctrl-C) makes workers log lost heartbeats and cancelled tasks.
+            silence_logs=logging.CRITICAL,
+            # No NUMBA_NUM_THREADS here: the Nanny's env reaches Numba after its thread pool
+            # started, and a compile then fails; compute_chunk caps Numba at one thread instead.
+        )
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, previous)
 
 
 def _dashboard(client: Any) -> str | None:
@@ -106,13 +133,33 @@ def run_sweep(
     progress: bool = True,
     plots: bool = True,
     echo: Callable[[str], None] = print,
+    force: bool = False,
 ) -> SweepReport:
     """Compute the missing chunks of a sweep into ``out``, then its summary and plots.
 
     Without ``scheduler`` or ``client`` a Dask ``LocalCluster`` is started (``workers``
-    processes, default one per core, one thread each) and closed at the end.
+    processes, default one per core, one thread each) and closed at the end. ``out`` is
+    claimed first (:func:`emoswarm.outdir.claim`): it is locked while the sweep runs, a folder
+    of another command or sweep is refused unless ``force``, and ``force`` empties it.
     """
     out = Path(out)
+    if not force and folder_kind(out) in (None, "sweep"):
+        prepare_out(plan, out)  # read only: the sweep's own refusals, naming what differs
+    identity = {k: v for k, v in plan.spec.items() if k != "fingerprint"}
+    with claim(out, "sweep", identity, force=force):
+        return _run_claimed(plan, out, scheduler, workers, client, progress, plots, echo)
+
+
+def _run_claimed(
+    plan: SweepPlan,
+    out: Path,
+    scheduler: str | None,
+    workers: int | None,
+    client: Any,
+    progress: bool,
+    plots: bool,
+    echo: Callable[[str], None],
+) -> SweepReport:
     plan, resumed = prepare_out(plan, out)
     done = {c.name for c in plan.chunks if chunk_path(out, c).is_file()}
     todo = [c for c in plan.chunks if c.name not in done]
@@ -142,6 +189,9 @@ def run_sweep(
             if not resumed:
                 write_plan(plan, out)
             report.computed = _compute(plan, out, todo, client, progress, len(done))
+        except KeyboardInterrupt:
+            _quiet_dask()  # cancelled tasks are expected now, not news for the user
+            raise
         finally:
             if own_client:
                 client.close()
@@ -157,6 +207,25 @@ def run_sweep(
 
         report.plots = plot_sweep(report.summary, plan.keys, out / "plots")
     return report
+
+
+def _quiet_dask() -> None:
+    """After Ctrl-C: keep Dask's shutdown chatter (CancelledError, closed comms) off stderr."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C: no traceback mid-close
+    for name in ("distributed", "tornado", "asyncio", "bokeh"):
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+    warnings.filterwarnings("ignore")
+
+
+def finished_chunks(out: Path | str) -> tuple[int, int]:
+    """(chunks on disk, chunks planned) of the sweep in ``out``, for a progress message."""
+    out = Path(out)
+    stored = _stored_chunk_names(out)
+    have = (
+        {p.stem for p in (out / RUNS_DIR).glob("*.parquet")} if (out / RUNS_DIR).is_dir() else set()
+    )
+    return len(have & set(stored)) if stored else len(have), len(stored)
 
 
 def _compute(
@@ -186,3 +255,10 @@ def _compute(
             computed.append(chunk.name)
             bar.update(1)
     return computed
+
+
+def _stored_chunk_names(out: Path) -> list[str]:
+    try:
+        return list(tomllib.loads((out / PLAN_FILE).read_text(encoding="utf-8"))["chunks"])
+    except (OSError, KeyError, tomllib.TOMLDecodeError):
+        return []
