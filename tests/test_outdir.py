@@ -75,7 +75,9 @@ def test_force_never_deletes_a_folder_emoswarm_did_not_make(tmp_path: Path) -> N
     (tmp_path / "thesis.tex").write_text("mine")
     (tmp_path / "data").mkdir()
     for force in (False, True):
-        refused = pytest.raises(ConfigError, match="no emoswarm command wrote .data/, thesis.tex")
+        refused = pytest.raises(
+            ConfigError, match=r"holds files .data/, thesis.tex. but no .emoswarm/ marker"
+        )
         with refused, claim(tmp_path, "run", RUN, force=force):
             pass
     assert sorted(p.name for p in tmp_path.iterdir()) == ["data", "thesis.tex"]  # untouched

@@ -165,9 +165,9 @@ def _listing(entries: list[Path], most: int = 6) -> str:
 
 def _foreign(path: Path, option: str) -> ConfigError:
     return ConfigError(
-        f"{option} {path}: holds files that no emoswarm command wrote "
-        f"({_listing(_content(path))}); emoswarm never deletes what it did not write, "
-        "--force included: give a new or empty folder"
+        f"{option} {path}: holds files ({_listing(_content(path))}) but no {MARK_DIR}/ "
+        "marker, so no emoswarm command wrote it (or one older than the marker); emoswarm "
+        "never deletes what it did not write, --force included: give a new or empty folder"
     )
 
 
