@@ -156,11 +156,10 @@ def test_reproduce_two_processes_ctrl_c_and_a_killed_lock(tmp_path: Path) -> Non
 
     after = Proc(args, tmp_path, "after")
     try:
-        wait_for(holds_lock(out, after), after, "the lock after a SIGKILL")
+        wait_for(lambda: "resuming" in after.out.read_text(), after, "the lock after a SIGKILL")
         after.signal(signal.SIGINT)
-        rc, out_text, err = after.wait()
-        assert rc == 130, err
-        assert "resuming" in out_text
+        rc, _, err = after.wait()
+        assert rc == 130 and "interrupted. Kept" in err, err
     finally:
         after.stop()
 
