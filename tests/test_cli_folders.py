@@ -201,3 +201,18 @@ def test_one_vocabulary_for_runs_seed_set_and_force() -> None:
     opts = {c: {o for p in main.commands[c].params for o in p.opts} for c in main.commands}
     for command in ("run", "reproduce", "sweep"):
         assert {"--runs", "-n", "--seed", "--set", "--force", "--out", "-o"} <= opts[command]
+
+
+def test_the_python_reproduce_marks_and_locks_its_folder_too(tmp_path: Path) -> None:
+    from emoswarm.outdir import folder_kind
+    from emoswarm.study.experiment import Study
+    from emoswarm.study.report import reproduce
+
+    out = tmp_path / "paper"
+    reproduce(Study(runs=10, seed=5, overrides={"steps": 200}), out, progress=False)
+    assert folder_kind(out) == "reproduce"
+    res = cli("reproduce", "--runs", "10", "--seed", "5", "--set", "steps=200", "--out", out,
+              "--no-progress")  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert "resuming paper" in res.output.replace(str(tmp_path) + "/", "")
+    assert "6 of 6 cells done" in res.output

@@ -7,6 +7,7 @@ import tomllib
 from pathlib import Path
 
 import pytest
+from filelock import FileLock
 
 from emoswarm.config import ConfigError
 from emoswarm.outdir import (
@@ -92,11 +93,18 @@ def test_a_claim_refused_inside_leaves_no_trace(tmp_path: Path) -> None:
 
 def test_a_folder_in_use_is_refused(tmp_path: Path) -> None:
     with claim(tmp_path, "sweep", {"runs": 1}):
-        in_use = pytest.raises(FolderInUse, match=r"another emoswarm process .*pid \d+")
+        pass
+    other = FileLock(tmp_path / MARK_DIR / "lock")  # as another process would hold it
+    other.acquire()
+    (tmp_path / MARK_DIR / "owner").write_text("pid 4242, emoswarm sweep, since today\n")
+    try:
+        in_use = pytest.raises(FolderInUse, match=r"another emoswarm process .*pid 4242")
         with in_use, claim(tmp_path, "sweep", {"runs": 1}):
             pass
         assert folder_kind(tmp_path) == "sweep"
-    with claim(tmp_path, "sweep", {"runs": 1}) as folder:  # released at the end of the first
+    finally:
+        other.release()
+    with claim(tmp_path, "sweep", {"runs": 1}) as folder:  # free again
         assert folder.resumed
 
 
@@ -130,3 +138,15 @@ def test_a_file_in_another_commands_folder_is_replaced_only_when_forced(tmp_path
     (tmp_path / "afile.txt").write_text("x")
     with pytest.raises(ConfigError, match="afile.txt exists and is not a folder"):
         check_file_target(tmp_path / "afile.txt" / "x.gif")
+
+
+def test_a_claim_inside_a_claim_of_the_same_folder_is_that_claim(tmp_path: Path) -> None:
+    with claim(tmp_path, "reproduce", {"runs": 2}) as outer:
+        (tmp_path / "cells").mkdir()
+        with claim(tmp_path, "reproduce", {"runs": 2}, force=True) as inner:
+            assert inner is outer and (tmp_path / "cells").is_dir()  # not emptied again
+        twice = pytest.raises(FolderInUse, match="this process writes it already")
+        with twice, claim(tmp_path, "sweep", {"runs": 2}):
+            pass
+    with claim(tmp_path, "reproduce", {"runs": 2}) as after:  # released: a claim of its own
+        assert after is not outer and after.resumed

@@ -79,6 +79,11 @@ class OutputFolder:
     resumed: bool
 
 
+#: The folders this process holds, so that a claim inside a claim of the same folder (the
+#: command line around a library call that claims it too) is the same claim.
+_HELD: dict[Path, OutputFolder] = {}
+
+
 def _strip_none(data: Any) -> Any:
     """TOML has no null: drop None values so that what is stored is what is compared."""
     if isinstance(data, Mapping):
@@ -258,8 +263,16 @@ def claim(
     Raises ConfigError (exit status 2 on the command line) before anything is written when the
     folder cannot be written, is in use, was made by another command or with another identity
     (unless ``force``), or holds files that emoswarm did not write (even with ``force``).
+    A claim of a folder this process already holds, with the same kind and identity, is that
+    claim (nothing is checked, emptied or locked again).
     """
     path = Path(path)
+    held = _HELD.get(path.resolve())
+    if held is not None:  # this process holds it already (the CLI, then the library under it)
+        if held.kind != kind or _fingerprint(held.identity) != _fingerprint(identity):
+            raise FolderInUse(f"{option} {path}: this process writes it already, as {held.kind}")
+        yield held
+        return
     check_writable(path, option)
     if _read_marker(path) is None and _content(path):
         raise _foreign(path, option)  # before anything is written in it
@@ -306,7 +319,12 @@ def claim(
                 },
                 path / MARK_DIR / MARKER,
             )
-        yield OutputFolder(path, kind, identity, resumed)
+        folder = OutputFolder(path, kind, identity, resumed)
+        _HELD[path.resolve()] = folder
+        try:
+            yield folder
+        finally:
+            del _HELD[path.resolve()]
     except ConfigError:
         # refused before or without results (say, an unreachable scheduler): leave no trace
         if not _content(path):

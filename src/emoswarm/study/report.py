@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from emoswarm.outdir import claim as claim_folder
 from emoswarm.simulate import simulate_result
 from emoswarm.store import read_table, write_table, write_text
 from emoswarm.study import plots
@@ -312,9 +313,29 @@ def reproduce(
     command: str = "emoswarm reproduce",
     on_cell_done: Callable[[str, str], None] | None = None,
 ) -> Reproduction:
-    """Run (or resume) the study, then write figures, ``report.md`` and ``report.html``."""
+    """Run (or resume) the study, then write figures, ``report.md`` and ``report.html``.
+
+    ``out`` is claimed as the output folder of ``reproduce`` (:func:`emoswarm.outdir.claim`):
+    locked while it runs, another command's folder refused unless ``force``, which empties it.
+    """
     out = Path(out)
     check_outputs(study, out, force, sensitivity_runs, readings)
+    with claim_folder(out, "reproduce", study.params(), force=force):
+        return _reproduce(study, out, force, progress, threads, sensitivity_runs, readings,
+                          command, on_cell_done)  # fmt: skip
+
+
+def _reproduce(
+    study: Study,
+    out: Path,
+    force: bool,
+    progress: bool,
+    threads: int | None,
+    sensitivity_runs: int | None,
+    readings: Sequence[Reading],
+    command: str,
+    on_cell_done: Callable[[str, str], None] | None,
+) -> Reproduction:
     result = run_study(study, out, force, progress, threads, on_cell_done, desc="study")
     table = read_table(out / "runs.parquet")  # every reported number comes from the file
     stats = cell_statistics(table, seed=study.seed)
