@@ -52,7 +52,7 @@ def set_option(f: Callable) -> Callable:
 
 
 def runs_option(
-    per: str, default: int | None = 500, minimum: int = 1
+    per: str, default: int | None = 500, minimum: int = 1, unset: str = ""
 ) -> Callable[[Callable], Callable]:
     """``--runs/-n N``: runs 0 .. N-1 of every ``per`` (a heuristic, a cell, a point)."""
     return click.option(
@@ -61,7 +61,8 @@ def runs_option(
         type=click.IntRange(minimum),
         default=default,
         show_default=default is not None,
-        help=f"Runs per {per}: run indices 0 .. N-1.",
+        help=f"Runs per {per}: run indices 0 .. N-1."
+        + (f" [default: {unset}]" if default is None and unset else ""),
     )
 
 
@@ -81,8 +82,8 @@ def force_option(f: Callable) -> Callable:
     return click.option(
         "--force",
         is_flag=True,
-        help="Start --out afresh: delete everything an earlier emoswarm command wrote in it. "
-        "A folder that emoswarm did not make is never deleted.",
+        help="Start --out afresh: empty a folder that an emoswarm command made (everything "
+        "in it goes). A folder that emoswarm did not make is never deleted.",
     )(f)
 
 

@@ -52,7 +52,7 @@ def _short(value: object) -> str:
     required=True,
     help="Folder for runs/, sweep.toml, summary.parquet and plots/; run again to resume.",
 )
-@runs_option("point and heuristic", default=None)
+@runs_option("point and heuristic", default=None, unset="the sweep file's runs")
 @seed_option(default=None, unset="the sweep file's seed")
 @set_option
 @force_option
