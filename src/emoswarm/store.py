@@ -5,8 +5,8 @@ so an interrupted write leaves either the old file or the new one, never half of
 
 ``emoswarm run --out DIR`` writes each finished chunk of runs as
 ``DIR/chunks/<heuristic>__rFFFFFFF-LLLLLLL.parquet`` (runs F..L), so that an interrupted run
-resumes: :func:`missing_chunks` lists the runs still to compute, :func:`read_run_chunks`
-reads the finished ones back.
+resumes: :func:`run_into` computes the runs that :func:`missing_chunks` lists and reads the
+finished ones back with :func:`read_run_chunks`.
 
 A recorded run (``emoswarm run --record K``) is ``records/run-RRRRR.npz``: NumPy arrays
 ``x``, ``y``, ``hunger``, ``loneliness``, ``load`` (float64 [steps+1, robots]), ``behaviour``
@@ -24,16 +24,22 @@ import json
 import os
 import re
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from importlib.metadata import version
 from pathlib import Path
 from typing import Any
 
+import numba
 import numpy as np
 import pandas as pd
 import tomli_w
+from tqdm.auto import tqdm
 
+from emoswarm.config import Config
 from emoswarm.engine import BEHAVIOURS, Record
+from emoswarm.heuristics import Heuristic
+from emoswarm.simulate import simulate_result
 
 __all__ = [
     "RecordedRun",
@@ -45,6 +51,7 @@ __all__ = [
     "read_run_chunks",
     "read_table",
     "run_chunk_path",
+    "run_into",
     "save_record",
     "write_table",
     "write_text",
@@ -178,3 +185,51 @@ def read_run_chunks(out: Path, heuristic: str) -> pd.DataFrame:
         raise FileNotFoundError(f"{Path(out) / CHUNKS_DIR}: no chunk of {heuristic}")
     table = pd.concat(parts, ignore_index=True)
     return table.sort_values("run", kind="stable").reset_index(drop=True)
+
+
+def run_into(
+    out: Path,
+    resolved: Sequence[tuple[Config, Heuristic]],
+    invocation: dict[str, Any],
+    runs: int,
+    seed: int,
+    record: int,
+    threads: int | None,
+    progress: bool,
+) -> pd.DataFrame:
+    """``emoswarm run --out``: compute the runs missing from ``out/chunks``, chunk by chunk.
+
+    Writes ``config.toml`` and ``run.toml`` (``invocation`` and the version) first, each
+    finished chunk atomically (after its records), then ``runs.parquet``; returns its table.
+    The caller holds ``out`` (:func:`emoswarm.outdir.claim`).
+    """
+    config = resolved[0][0]
+    write_toml(config.to_dict(), out / "config.toml")
+    write_toml({"emoswarm": version("emoswarm"), **invocation}, out / "run.toml")
+    size = chunk_runs(config.steps, config.robots.count, threads or numba.get_num_threads())
+    todo = {h.name: missing_chunks(out, h.name, runs, size) for _, h in resolved}
+    left = sum(len(span) for spans in todo.values() for span in spans)
+    meta = {
+        "scenario": config.name,
+        "seed": seed,
+        "steps": config.steps,
+        "robots": config.robots.count,
+        "field_size": config.field.size,
+        "invite_range": config.invite.range,
+    }
+    with tqdm(total=runs * len(resolved), initial=runs * len(resolved) - left, unit="run",
+              desc="run", disable=not progress, dynamic_ncols=True) as bar:  # fmt: skip
+        for cfg, h in resolved:
+            for span in todo[h.name]:
+                k = max(0, min(record - span.start, len(span)))
+                res = simulate_result(cfg, h, span, seed, record=k, threads=threads)
+                for rec in res.records:
+                    path = out / "records" / h.name / f"run-{rec.run:05d}.npz"
+                    save_record(rec, path, {**meta, "heuristic": h.name})
+                # last: a chunk's table on disk marks its runs (and their records) finished
+                write_table(res.table, run_chunk_path(out, h.name, span.start, span.stop - 1))
+                bar.set_postfix_str(h.name, refresh=False)
+                bar.update(len(span))
+    table = pd.concat([read_run_chunks(out, h.name) for _, h in resolved], ignore_index=True)
+    write_table(table, out / "runs.parquet")
+    return table

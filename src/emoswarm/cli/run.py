@@ -3,14 +3,11 @@
 from __future__ import annotations
 
 import math
-from importlib.metadata import version
 from pathlib import Path
 
 import click
-import numba
 import pandas as pd
 import tomli_w
-from tqdm.auto import tqdm
 
 from emoswarm.cli.common import (
     force_option,
@@ -26,16 +23,7 @@ from emoswarm.engine import make_params
 from emoswarm.heuristics import ALIASES, BUILTIN, STATES, Heuristic
 from emoswarm.outdir import claim
 from emoswarm.simulate import resolve, simulate_result
-from emoswarm.store import (
-    chunk_runs,
-    finished_runs,
-    missing_chunks,
-    read_run_chunks,
-    run_chunk_path,
-    save_record,
-    write_table,
-    write_toml,
-)
+from emoswarm.store import finished_runs, run_into
 from emoswarm.study.stats import summarize
 
 
@@ -134,7 +122,7 @@ def run(
             done = sum(_done(out, h.name) for _, h in resolved)
             click.echo(f"resuming {out}: {done} of {runs * len(resolved)} runs done")
         with interruptible(lambda: _kept(out, resolved, runs)):
-            table = _run_into(out, resolved, invocation, runs, seed, record, threads, progress)
+            table = run_into(out, resolved, invocation, runs, seed, record, threads, progress)
     click.echo(format_summary(summarize(table)))
     click.echo(f"wrote {out / 'runs.parquet'} ({len(table)} rows)")
 
@@ -154,49 +142,6 @@ def _kept(out: Path, resolved: list[tuple[Config, Heuristic]], runs: int) -> str
         f"Kept {total} of {runs * len(resolved)} runs in {out / 'chunks'}/ "
         f"({', '.join(per)} of {runs} each)."
     )
-
-
-def _run_into(
-    out: Path,
-    resolved: list[tuple[Config, Heuristic]],
-    invocation: dict,
-    runs: int,
-    seed: int,
-    record: int,
-    threads: int | None,
-    progress: bool,
-) -> pd.DataFrame:
-    """Compute the runs missing from ``out/chunks`` chunk by chunk, then write runs.parquet."""
-    config = resolved[0][0]
-    write_toml(config.to_dict(), out / "config.toml")
-    write_toml({"emoswarm": version("emoswarm"), **invocation}, out / "run.toml")
-    size = chunk_runs(config.steps, config.robots.count, threads or numba.get_num_threads())
-    todo = {h.name: missing_chunks(out, h.name, runs, size) for _, h in resolved}
-    left = sum(len(span) for spans in todo.values() for span in spans)
-    meta = {
-        "scenario": config.name,
-        "seed": seed,
-        "steps": config.steps,
-        "robots": config.robots.count,
-        "field_size": config.field.size,
-        "invite_range": config.invite.range,
-    }
-    with tqdm(total=runs * len(resolved), initial=runs * len(resolved) - left, unit="run",
-              desc="run", disable=not progress, dynamic_ncols=True) as bar:  # fmt: skip
-        for cfg, h in resolved:
-            for span in todo[h.name]:
-                k = max(0, min(record - span.start, len(span)))
-                res = simulate_result(cfg, h, span, seed, record=k, threads=threads)
-                for rec in res.records:
-                    path = out / "records" / h.name / f"run-{rec.run:05d}.npz"
-                    save_record(rec, path, {**meta, "heuristic": h.name})
-                # last: a chunk's table on disk marks its runs (and their records) finished
-                write_table(res.table, run_chunk_path(out, h.name, span.start, span.stop - 1))
-                bar.set_postfix_str(h.name, refresh=False)
-                bar.update(len(span))
-    table = pd.concat([read_run_chunks(out, h.name) for _, h in resolved], ignore_index=True)
-    write_table(table, out / "runs.parquet")
-    return table
 
 
 @click.command()
