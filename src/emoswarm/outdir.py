@@ -63,6 +63,7 @@ MARK_DIR = ".emoswarm"
 MARKER = "folder.toml"
 LOCK = "lock"
 OWNER = "owner"  # who holds the lock: written by the holder, read only while it is held
+_PROBE = ".emoswarm-probe-"  # check_writable's temporary folder, gone at once
 
 
 class FolderInUse(ConfigError):
@@ -121,7 +122,7 @@ def check_writable(path: Path, option: str = "--out", target: Path | None = None
             f"{option} {shown}: cannot create {path}, because {base} is a file, not a folder"
         )
     try:
-        probe = tempfile.mkdtemp(prefix=".emoswarm-probe-", dir=base)
+        probe = tempfile.mkdtemp(prefix=_PROBE, dir=base)
         os.rmdir(probe)
     except OSError as exc:
         where = f"write in {base}" if base == path else f"create folders in {base}"
@@ -159,7 +160,7 @@ def owner_of(path: Path) -> tuple[Path, str] | None:
 def _content(path: Path) -> list[Path]:
     if not path.is_dir():
         return []
-    return sorted(p for p in path.iterdir() if p.name != MARK_DIR)
+    return sorted(p for p in path.iterdir() if p.name != MARK_DIR and not p.name.startswith(_PROBE))
 
 
 def _listing(entries: list[Path], most: int = 6) -> str:
