@@ -216,3 +216,29 @@ def test_the_python_reproduce_marks_and_locks_its_folder_too(tmp_path: Path) -> 
     assert res.exit_code == 0, res.output
     assert "resuming paper" in res.output.replace(str(tmp_path) + "/", "")
     assert "6 of 6 cells done" in res.output
+
+
+def test_an_interrupted_library_sweep_gives_ctrl_c_back(
+    tmp_path: Path, client, monkeypatch
+) -> None:
+    import logging
+    import signal
+
+    from emoswarm.sweep import load_sweep, run_sweep
+
+    def interrupt(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("emoswarm.sweep.run._compute", interrupt)
+    (tmp_path / "s.toml").write_text(SWEEP)
+    names = ("distributed", "tornado", "asyncio", "bokeh")
+    levels = {n: logging.getLogger(n).level for n in names}
+    before = signal.getsignal(signal.SIGINT)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            run_sweep(load_sweep(tmp_path / "s.toml"), tmp_path / "out", client=client)
+        assert signal.getsignal(signal.SIGINT) is before  # a notebook's Ctrl-C still works
+        assert (tmp_path / "out" / "sweep.toml").is_file()  # kept, to resume
+    finally:
+        for n, level in levels.items():
+            logging.getLogger(n).setLevel(level)

@@ -14,7 +14,8 @@ import threading
 import tomllib
 import uuid
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -181,6 +182,7 @@ def _run_claimed(
             own_client = True
         else:
             own_client = False
+        interrupted = False
         try:
             report.dashboard = _dashboard(client)
             if report.dashboard:
@@ -190,13 +192,14 @@ def _run_claimed(
                 write_plan(plan, out)
             report.computed = _compute(plan, out, todo, client, progress, len(done))
         except KeyboardInterrupt:
-            _quiet_dask()  # cancelled tasks are expected now, not news for the user
+            interrupted = True
             raise
         finally:
-            if own_client:
-                client.close()
-            if own_cluster is not None:
-                own_cluster.close()
+            with _closing_quietly(interrupted):
+                if own_client:
+                    client.close()
+                if own_cluster is not None:
+                    own_cluster.close()
     elif not resumed:
         write_plan(plan, out)
     table = read_runs(out, plan)
@@ -209,13 +212,25 @@ def _run_claimed(
     return report
 
 
-def _quiet_dask() -> None:
-    """After Ctrl-C: keep Dask's shutdown chatter (CancelledError, closed comms) off stderr."""
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C: no traceback mid-close
+@contextmanager
+def _closing_quietly(interrupted: bool) -> Iterator[None]:
+    """After Ctrl-C, while the cluster closes: a second Ctrl-C is ignored (no traceback
+    mid-close), and Dask's chatter about the tasks it cancels (CancelledError, closed comms)
+    stays off stderr: its loggers are raised to CRITICAL from then on. SIGINT is restored."""
+    if not interrupted:
+        yield
+        return
     for name in ("distributed", "tornado", "asyncio", "bokeh"):
-        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
-    warnings.filterwarnings("ignore")
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            yield
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, previous)
 
 
 def finished_chunks(out: Path | str) -> tuple[int, int]:
