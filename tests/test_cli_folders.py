@@ -172,7 +172,7 @@ def test_sweep_takes_runs_seed_set_and_force(tmp_path: Path, client) -> None:
     args = [*base, "--runs", "3", "--seed", "9", "--set", "robots.count=12"]
     res = cli(*args)
     assert res.exit_code == 0, res.output
-    assert "2 points x 1 heuristics x 3 runs" in res.output
+    assert "2 points x 1 heuristic x 3 runs" in res.output
     stored = tomllib.loads((out / "sweep.toml").read_text())
     assert (stored["runs"], stored["seed"]) == (3, 9)
     assert stored["set"] == {"steps": 40, "robots.count": 12}
