@@ -1,18 +1,50 @@
 # Every target creates and uses .venv; a fresh machine needs only python3, pip and make.
+#
+# The environment is pinned: requirements.lock (made by uv's `uv pip compile`, refreshed by
+# `make lock`) fixes every package's version for CPython 3.11 on x86_64 Linux, and install,
+# reproduce and test install exactly those, then emoswarm itself with --no-deps, so two fresh
+# machines get the same versions. `pip install emoswarm` keeps the ranges of pyproject.toml.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+LOCK := requirements.lock
+# What the lock is resolved for (the platform of the machines that gave the published figures).
+LOCK_PYTHON := 3.11
+LOCK_PLATFORM := x86_64-manylinux_2_28
+# The lock tool: uv (a PyPI wheel with the binary inside), pinned so a refresh is repeatable.
+UV_REQUIREMENT := uv==0.13.15
+UV_COMPILE = $(BIN)/uv pip compile pyproject.toml --all-extras \
+	--python-version $(LOCK_PYTHON) --python-platform $(LOCK_PLATFORM) \
+	--custom-compile-command 'make lock' --quiet --output-file $(LOCK)
 
-.PHONY: install reproduce test lint format bench clean
+.PHONY: install reproduce test lint format bench clean lock lock-upgrade
 
-$(STAMP): pyproject.toml
+$(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[dev]'
+
+$(STAMP): $(LOCK) pyproject.toml | $(BIN)/python
+	@$(BIN)/python -c 'import sys; v = "%d.%d" % sys.version_info[:2]; \
+		v == "$(LOCK_PYTHON)" or print(f"make: warning: $(LOCK) is for Python $(LOCK_PYTHON), " \
+		f"this is {v} (make install PYTHON=python$(LOCK_PYTHON) for the pinned environment)")'
+	$(BIN)/pip install --quiet -r $(LOCK)
+	$(BIN)/pip install --quiet --no-deps -e .
+	$(BIN)/pip check
 	touch $(STAMP)
 
 install: $(STAMP)
+
+# Refresh the lock after a change of pyproject.toml: versions already pinned are kept where the
+# ranges still allow them, new dependencies are added, removed ones dropped.
+lock: | $(BIN)/python
+	$(BIN)/pip install --quiet '$(UV_REQUIREMENT)'
+	$(UV_COMPILE)
+
+# Move every pin to the newest version the ranges allow (changes results: see CHANGELOG.md).
+lock-upgrade: | $(BIN)/python
+	$(BIN)/pip install --quiet '$(UV_REQUIREMENT)'
+	$(UV_COMPILE) --upgrade
 
 reproduce: $(STAMP)
 	$(BIN)/emoswarm reproduce

@@ -11,7 +11,7 @@ PACKAGE = Path(__file__).parents[1] / "src" / "emoswarm"
 CORE = ["config.py", "heuristics.py", "simulate.py", "engine"]
 OUTER = {
     "store", "viewer", "sweep",
-    "study", "cli", "tune", "explore",
+    "study", "cli", "tune", "explore", "provenance",
 }  # fmt: skip
 
 
@@ -48,9 +48,9 @@ def test_every_module_says_what_it_owns():
 
 
 def test_the_layout_shows_the_architecture():
-    """The core and the store at the top; every outer part is a package of its own."""
+    """The core, the store and the provenance record at the top; every other part a package."""
     top = {p.stem for p in PACKAGE.glob("*.py")}
-    assert top == {"__init__", "config", "heuristics", "simulate", "store"}
+    assert top == {"__init__", "config", "heuristics", "simulate", "store", "provenance"}
     packages = {p.parent.name for p in PACKAGE.glob("*/__init__.py")}
     assert {"engine", "study", "sweep", "viewer", "cli"} <= packages
     assert packages - {"engine"} <= OUTER

@@ -19,6 +19,7 @@ from emoswarm.cli.common import (
 )
 from emoswarm.config import ConfigError, list_scenarios
 from emoswarm.heuristics import ALIASES, BUILTIN, STATES
+from emoswarm.provenance import environment
 from emoswarm.simulate import resolve, simulate_result
 from emoswarm.store import save_record, write_table, write_toml
 from emoswarm.study.stats import summarize
@@ -125,6 +126,7 @@ def run(
                     h.name: h.model_dump(mode="json") | {"invite_states": sorted(h.invite_states)}
                     for _, h in resolved
                 },
+                "environment": environment(),
             },
             out / "run.toml",
         )

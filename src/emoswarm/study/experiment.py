@@ -3,8 +3,9 @@
 A study is a set of (scenario, heuristic) cells, each simulated for the same runs and seed with
 the same overrides. On disk (``DIR``):
 
-- ``DIR/study.toml``: the study's parameters; a folder holding a study with other parameters is
-  refused unless forced (:class:`StudyMismatch`);
+- ``DIR/study.toml``: the study's parameters and the environment it was started in
+  (:mod:`emoswarm.provenance`); a folder holding a study with other parameters, or one of
+  another emoswarm version, is refused unless forced (:class:`StudyMismatch`);
 - ``DIR/cells/<scenario>__<heuristic>.npz``: the cell's per-step removal curve summary (mean,
   standard deviation and 2.5 / 97.5 % quantiles of % removed over runs, after each step);
 - ``DIR/cells/<scenario>__<heuristic>.parquet``: the cell's run table, written last, carrying
@@ -32,6 +33,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from emoswarm.config import ConfigError
+from emoswarm.provenance import check_resume, started_environment
 from emoswarm.simulate import resolve, simulate_result
 from emoswarm.store import atomic_write, write_table, write_toml
 
@@ -78,6 +80,7 @@ class Study:
         """Everything a cell's rows depend on: the resolved configuration and heuristic."""
         config, h = resolve(scenario, heuristic, dict(self.overrides))
         return {
+            "emoswarm": version("emoswarm"),  # another version recomputes the cell
             "runs": int(self.runs),
             "seed": int(self.seed),
             "config": config.to_dict(),
@@ -171,9 +174,11 @@ def check_study_dir(study: Study, out: Path, force: bool = False) -> None:
     import tomllib
 
     try:
-        stored = tomllib.loads(marker.read_text(encoding="utf-8")).get("study", {})
+        data = tomllib.loads(marker.read_text(encoding="utf-8"))
     except (OSError, tomllib.TOMLDecodeError) as exc:
         raise StudyMismatch(f"--out {out}: cannot read {marker} ({exc}); pass --force") from exc
+    check_resume(data, f"--out {out}")  # another emoswarm refuses, other libraries warn
+    stored = data.get("study", {})
     want = study.params()
     diffs = [
         f"{k} {stored.get(k)!r} (asked {want[k]!r})"
@@ -211,7 +216,11 @@ def run_study(
         for stale in cell_dir.iterdir():
             if stale.is_file() and stale.name.split(".")[0] not in wanted:
                 stale.unlink()
-    write_toml({"emoswarm": version("emoswarm"), "study": study.params()}, out / "study.toml")
+    environment = started_environment(out / "study.toml", restart=force)
+    write_toml(
+        {"emoswarm": version("emoswarm"), "study": study.params(), "environment": environment},
+        out / "study.toml",
+    )
 
     def done(c: tuple[str, str]) -> bool:
         table_path = cell_dir / f"{cell_key(*c)}.parquet"

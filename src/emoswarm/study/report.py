@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from emoswarm.provenance import started_environment
 from emoswarm.simulate import simulate_result
 from emoswarm.store import read_table, write_table, write_text
 from emoswarm.study import plots
@@ -455,6 +456,8 @@ def build_report(
         f"**{study.runs} runs per cell**, seed {study.seed}, overrides: {overrides}. "
         "Every number below is computed from `runs.parquet` in this folder (one row per run)."
     )
+    env = started_environment(out / "study.toml")
+    rep.p("Environment: " + ", ".join(f"{key} {value}" for key, value in env.items()) + ".")
     rep.p(f"**{held} of {len(claims)} claims hold** on the default reading of the paper.")
     rep.h(2, "The claims")
     rep.p(

@@ -48,6 +48,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from emoswarm.config import Config, ConfigError, format_validation_error, load_scenario
 from emoswarm.engine import make_params
 from emoswarm.heuristics import Heuristic, resolve_heuristic
+from emoswarm.provenance import check_resume, environment
 from emoswarm.simulate import resolve
 from emoswarm.store import write_toml
 
@@ -426,6 +427,7 @@ def prepare_out(plan: SweepPlan, out: Path) -> tuple[SweepPlan, bool]:
             f"{_differences(stored, plan.spec)}); give another --out, or delete the folder "
             "to start this sweep afresh"
         )
+    check_resume(stored, f"--out {out}")  # same emoswarm (the fingerprint has it); warns on others
     try:
         chunks = tuple(Chunk.parse(name) for name in stored.get("chunks", []))
     except ValueError as exc:
@@ -448,5 +450,6 @@ def chunk_path(out: Path, chunk: Chunk) -> Path:
 
 
 def write_plan(plan: SweepPlan, out: Path) -> None:
-    data = {**plan.spec, "chunks": [c.name for c in plan.chunks]}
+    """``DIR/sweep.toml``, with the environment the sweep is started in (not part of its identity)."""
+    data = {**plan.spec, "chunks": [c.name for c in plan.chunks], "environment": environment()}
     write_toml(data, Path(out) / PLAN_FILE)
