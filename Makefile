@@ -30,7 +30,8 @@ $(STAMP): $(LOCK) pyproject.toml | $(BIN)/python
 		f"this is {v} (make install PYTHON=python$(LOCK_PYTHON) for the pinned environment)")'
 	$(BIN)/pip install --quiet -r $(LOCK)
 	$(BIN)/pip install --quiet --no-deps -e .
-	$(BIN)/pip check
+	@$(BIN)/pip check || { echo "make: the packages of $(LOCK) do not satisfy pyproject.toml;" \
+		"run make lock (a dependency was added without refreshing the lock)" >&2; exit 1; }
 	touch $(STAMP)
 
 install: $(STAMP)
