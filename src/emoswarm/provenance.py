@@ -6,15 +6,14 @@ emoswarm and of the libraries its numbers come from (numpy, numba and its llvmli
 pyarrow, scipy) and the platform. A result is reproduced exactly by the same configuration and
 seed under the same versions; the lock file (``requirements.lock``) pins them.
 
-The table records the environment a folder was *started* in: a resume keeps it (and warns when
-it differs), so the record is never silently replaced by the latest one.
-
 When a command resumes a folder it calls :func:`check_resume` with what the folder's TOML
 holds: under another emoswarm version it refuses (:class:`VersionMismatch`, a
 :class:`~emoswarm.config.ConfigError`, so the CLI exits with status 2), since the random
 stream or the model may differ between versions and a folder must not mix them; under other
 library versions or another Python it warns (:class:`EnvironmentMismatchWarning`) and goes on,
-since those are expected to give the same numbers but are not guaranteed to.
+since those are expected to give the same numbers but are not guaranteed to. The table holds
+the environment a folder was *started* in (:func:`started_environment`): a resume keeps it, so
+the record is never silently replaced by the latest one.
 """
 
 from __future__ import annotations
