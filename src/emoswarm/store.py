@@ -24,6 +24,7 @@ import json
 import os
 import re
 import tempfile
+import tomllib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from importlib.metadata import version
@@ -39,6 +40,7 @@ from tqdm.auto import tqdm
 from emoswarm.config import Config
 from emoswarm.engine import BEHAVIOURS, Record
 from emoswarm.heuristics import Heuristic
+from emoswarm.provenance import check_resume, started_environment
 from emoswarm.simulate import simulate_result
 
 __all__ = [
@@ -205,7 +207,13 @@ def run_into(
     """
     config = resolved[0][0]
     write_toml(config.to_dict(), out / "config.toml")
-    write_toml({"emoswarm": version("emoswarm"), **invocation}, out / "run.toml")
+    run_toml = out / "run.toml"
+    if run_toml.is_file():  # a resume: the same emoswarm only; other libraries warn
+        check_resume(tomllib.loads(run_toml.read_text(encoding="utf-8")), f"--out {out}")
+    environment = started_environment(run_toml)
+    write_toml(
+        {"emoswarm": version("emoswarm"), **invocation, "environment": environment}, run_toml
+    )
     size = chunk_runs(config.steps, config.robots.count, threads or numba.get_num_threads())
     todo = {h.name: missing_chunks(out, h.name, runs, size) for _, h in resolved}
     left = sum(len(span) for spans in todo.values() for span in spans)

@@ -23,6 +23,7 @@ import pandas as pd
 
 from emoswarm.heuristics import check_distinct, resolve_heuristic
 from emoswarm.outdir import claim as claim_folder
+from emoswarm.provenance import started_environment
 from emoswarm.simulate import resolve, simulate_result
 from emoswarm.store import read_table, write_table, write_text
 from emoswarm.study import plots
@@ -573,6 +574,8 @@ def build_report(
         f"**{study.runs} runs per cell**, seed {study.seed}, overrides: {overrides}. "
         "Every number below is computed from `runs.parquet` in this folder (one row per run)."
     )
+    env = started_environment(out / "study.toml")
+    rep.p("Environment: " + ", ".join(f"{key} {value}" for key, value in env.items()) + ".")
     both = dict(both) if both else {}
     own = next(iter(both), None)
     rep.p(
