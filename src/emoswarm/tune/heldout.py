@@ -1,0 +1,195 @@
+"""The held-out check: the best trial (or each Pareto point) and hl, rsii, rs on fresh runs.
+
+Tuning uses the runs ``0 .. runs-1`` of the tune file's seed; the held-out runs are
+``HELDOUT_FIRST ..`` of the same seed, so the tuned heuristic meets prey layouts and random
+streams it was never chosen on, and every candidate meets the same ones (a paired comparison).
+:func:`heldout_pairs` asserts the two sets of (seed, run) pairs are disjoint before any held-out
+run starts. The built-ins run on the scenario as the tune file sets it, without the tuned
+configuration keys; a tuned candidate runs with its own values of every key of the space.
+
+Verdicts: per scenario and candidate, mean % removed, runs reaching 50 % and mean invite energy
+with 95 % CIs; against ``hl`` and ``rsii``, the paired difference per run (same seed and run)
+with a bootstrap CI of its mean and a Wilcoxon signed-rank test.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from emoswarm.heuristics import BUILTIN, Heuristic
+from emoswarm.simulate import resolve
+from emoswarm.store import write_table, write_toml
+from emoswarm.study.stats import bootstrap_ci, count_ci
+from emoswarm.sweep.plan import _heuristic_data
+from emoswarm.sweep.run import compute_chunk
+from emoswarm.tune.spec import TunePlan
+
+__all__ = [
+    "BASELINES",
+    "HELDOUT_FILE",
+    "candidates",
+    "heldout_pairs",
+    "heldout_table",
+    "run_heldout",
+    "verdicts",
+]
+
+HELDOUT_FILE = "heldout.parquet"
+BASELINES = ("hl", "rsii", "rs")
+CHUNK = 100
+
+
+def heldout_pairs(plan: TunePlan) -> set[tuple[int, int]]:
+    """The held-out (seed, run) pairs; raises if any was used in tuning."""
+    seed = plan.spec.seed
+    tuning = {(seed, r) for r in plan.tuning_runs}
+    heldout = {(seed, r) for r in plan.heldout_runs}
+    shared = tuning & heldout
+    if shared:
+        raise RuntimeError(f"held-out runs overlap the tuning runs: {sorted(shared)[:5]}")
+    return heldout
+
+
+def candidates(study: Any, plan: TunePlan) -> list[tuple[str, Any]]:
+    """``[("best", trial)]`` for one objective, ``[("pareto-00", t), ...]`` for several."""
+    from optuna.trial import TrialState
+
+    if not study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
+        return []
+    if len(plan.objectives) == 1:
+        return [("best", study.best_trial)]
+    front = sorted(study.best_trials, key=lambda t: t.number)
+    return [(f"pareto-{i:02d}", t) for i, t in enumerate(front)]
+
+
+def candidate_file(plan: TunePlan, name: str, trial: Any) -> dict[str, Any]:
+    """A heuristic file (what ``emoswarm run -H`` takes) for a trial, with its config keys."""
+    from emoswarm.tune.run import trial_values
+
+    values = trial_values(plan, trial.params)
+    _, h = resolve(plan.scenarios[0], plan.heuristic, values)
+    config_keys = {k: v for k, v in values.items() if not k.startswith("heuristic.")}
+    data = _heuristic_data(h) | {"name": f"{plan.heuristic.name}-{name}"}
+    data["description"] = f"tuned by emoswarm tune: trial {trial.number} of {plan.study_name}"
+    return {"heuristic": data, "config": config_keys}
+
+
+def write_candidates(plan: TunePlan, study: Any, out: Path) -> list[Path]:
+    """``best.toml`` (or ``pareto/*.toml``); config keys of the space go to a scenario file."""
+    files = []
+    for name, trial in candidates(study, plan):
+        data = candidate_file(plan, name, trial)
+        path = out / "best.toml" if name == "best" else out / "pareto" / f"{name}.toml"
+        write_toml(data["heuristic"], path)
+        files.append(path)
+        if data["config"]:
+            for config in plan.scenarios:
+                c, _ = resolve(config, plan.heuristic, data["config"])
+                spath = path.with_name(f"{path.stem}-{config.name}.toml")
+                write_toml(c.to_dict(), spath)
+                files.append(spath)
+    return files
+
+
+def heldout_table(plan: TunePlan, cands: list[tuple[str, Any]], client: Any = None) -> pd.DataFrame:
+    """Every candidate and baseline on every scenario over the held-out runs."""
+    from emoswarm.tune.run import trial_values
+
+    heldout_pairs(plan)
+    runs = plan.heldout_runs
+    jobs: list[tuple[str, int, Any, Heuristic]] = []
+    for config in plan.scenarios:
+        for name, trial in cands:
+            c, h = resolve(config, plan.heuristic, trial_values(plan, trial.params))
+            jobs.append((name, trial.number, c, h))
+        for name in BASELINES:
+            jobs.append((name, -1, config, BUILTIN[name]))
+    parts = []
+    futures = []
+    for name, number, c, h in jobs:
+        for first in range(runs.start, runs.stop, CHUNK):
+            last = min(first + CHUNK, runs.stop) - 1
+            args = (c, h, plan.spec.seed, first, last)
+            if client is None:
+                parts.append((name, number, compute_chunk(*args)))
+            else:
+                futures.append((name, number, client.submit(compute_chunk, *args, pure=False)))
+    for name, number, fut in futures:
+        parts.append((name, number, fut.result()))
+        fut.release()
+    tables = [t.assign(heuristic=name, trial=number) for name, number, t in parts]
+    table = pd.concat(tables, ignore_index=True)
+    table["heuristic"] = table["heuristic"].astype("string")
+    used = set(zip(table["seed"], table["run"], strict=True))
+    assert used <= heldout_pairs(plan), "a held-out row was computed on a tuning run"
+    return table
+
+
+def run_heldout(
+    plan: TunePlan, study: Any, out: Path, client: Any = None, echo: Callable = print
+) -> list[Path]:
+    cands = candidates(study, plan)
+    if not cands:
+        echo("no complete trial: no held-out check")
+        return []
+    files = write_candidates(plan, study, out)
+    n = len(cands) + len(BASELINES)
+    echo(
+        f"held-out check: {n} heuristics x {len(plan.scenarios)} scenario(s) x "
+        f"{plan.spec.heldout_runs} fresh runs"
+    )
+    table = heldout_table(plan, cands, client)
+    write_table(table, out / HELDOUT_FILE)
+    return [*files, out / HELDOUT_FILE]
+
+
+def _paired(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float, float]:
+    d = a - b
+    lo, hi = bootstrap_ci(d)
+    if np.all(d == 0):
+        p = 1.0
+    else:
+        p = float(stats.wilcoxon(a, b, zero_method="wilcox").pvalue)
+    return float(d.mean()), lo, hi, p
+
+
+def verdicts(table: pd.DataFrame, power: dict[str, float]) -> pd.DataFrame:
+    """One row per scenario and heuristic: held-out figures with CIs and paired tests."""
+    rows = []
+    for scenario, cell in table.groupby("scenario", sort=False):
+        p = power[str(scenario)]
+        by = {str(h): g.sort_values("run") for h, g in cell.groupby("heuristic", sort=False)}
+        for name, g in by.items():
+            pct = g["removed_pct"].to_numpy(np.float64)
+            energy = p * g["invite_steps"].to_numpy(np.float64)
+            k = int((pct >= 50).sum())
+            row: dict[str, Any] = {
+                "scenario": scenario,
+                "heuristic": name,
+                "trial": int(g["trial"].iloc[0]),
+                "runs": len(g),
+                "removed_pct_mean": pct.mean(),
+                "removed_pct_ci": bootstrap_ci(pct),
+                "reach_50": k,
+                "reach_50_ci": tuple(len(g) * x for x in count_ci(k, len(g))),
+                "invite_energy_mean": energy.mean(),
+                "invite_energy_ci": bootstrap_ci(energy),
+                "nu_median": float(np.median(g["nu"].to_numpy(np.float64))),
+            }
+            for base in ("hl", "rsii"):
+                if base == name or base not in by:
+                    continue
+                b = by[base]
+                assert (b["run"].to_numpy() == g["run"].to_numpy()).all()
+                bp = b["removed_pct"].to_numpy(np.float64)
+                be = p * b["invite_steps"].to_numpy(np.float64)
+                row[f"d_removed_vs_{base}"] = _paired(pct, bp)
+                row[f"d_energy_vs_{base}"] = _paired(energy, be)
+            rows.append(row)
+    return pd.DataFrame(rows)

@@ -1,0 +1,293 @@
+"""The tune report: history, Pareto front, importances and held-out verdicts, as Markdown and HTML.
+
+Every verdict is read from ``DIR/heldout.parquet``; the tuning score (the trial's value on the
+runs it was chosen on) is shown apart and labelled optimistic: picking the best of many noisy
+trials on the same runs selects for luck on those runs.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from emoswarm.store import read_table, write_text
+from emoswarm.study.report import Report, fmt, render_html, render_markdown
+from emoswarm.tune.heldout import HELDOUT_FILE, candidates, verdicts
+from emoswarm.tune.spec import TunePlan
+
+__all__ = ["heldout_lines", "write_report"]
+
+
+def _ci(pair: tuple[float, float], digits: int = 1) -> str:
+    return f"[{fmt(pair[0], digits)}, {fmt(pair[1], digits)}]"
+
+
+def _diff(v: Any, digits: int = 1) -> str:
+    if not isinstance(v, tuple):
+        return ""
+    mean, lo, hi, p = v
+    return f"{mean:+.{digits}f} [{lo:+.{digits}f}, {hi:+.{digits}f}] p={p:.2g}"
+
+
+def verdict_table(v: pd.DataFrame) -> pd.DataFrame:
+    rows = []
+    for r in v.to_dict("records"):
+        rows.append(
+            {
+                "scenario": r["scenario"],
+                "heuristic": r["heuristic"],
+                "runs": r["runs"],
+                "mean % removed [95 % CI]": f"{fmt(r['removed_pct_mean'], 1)} "
+                + _ci(r["removed_pct_ci"]),
+                "runs >= 50 % [95 % CI]": f"{r['reach_50']} " + _ci(r["reach_50_ci"], 0),
+                "invite energy [95 % CI]": f"{fmt(r['invite_energy_mean'], 2)} "
+                + _ci(r["invite_energy_ci"], 2),
+                "median nu": fmt(r["nu_median"], 1),
+                "% removed - hl (paired)": _diff(r.get("d_removed_vs_hl")),
+                "% removed - rsii (paired)": _diff(r.get("d_removed_vs_rsii")),
+                "energy - hl (paired)": _diff(r.get("d_energy_vs_hl"), 2),
+                "energy - rsii (paired)": _diff(r.get("d_energy_vs_rsii"), 2),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def _word(d: Any, more: str, less: str) -> str:
+    if not isinstance(d, tuple) or (isinstance(d[0], float) and math.isnan(d[0])):
+        return "n/a"
+    mean, lo, hi, _ = d
+    if lo > 0:
+        return more
+    if hi < 0:
+        return less
+    return "no clear difference"
+
+
+def heldout_lines(v: pd.DataFrame, tuned: list[str]) -> list[str]:
+    """One sentence per scenario and tuned candidate: removal and energy against hl and rsii."""
+    lines = []
+    for r in v[v["heuristic"].isin(tuned)].to_dict("records"):
+        parts = []
+        for base in ("hl", "rsii"):
+            removal = _word(r.get(f"d_removed_vs_{base}"), "removes more", "removes less")
+            energy = _word(r.get(f"d_energy_vs_{base}"), "spends more", "spends less")
+            parts.append(
+                f"vs `{base}`: {removal} ({_diff(r.get(f'd_removed_vs_{base}'))} points), "
+                f"{energy} invite energy ({_diff(r.get(f'd_energy_vs_{base}'), 2)})"
+            )
+        lines.append(f"**{r['scenario']} / {r['heuristic']}**: " + "; ".join(parts) + ".")
+    return lines
+
+
+def _figures(
+    plan: TunePlan, study: Any, trials: pd.DataFrame, v: pd.DataFrame | None, fig_dir: Path
+) -> list[tuple[Path, str]]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    out = []
+    done = trials[trials["state"] == "COMPLETE"]
+    for name, direction in plan.objectives:
+        col = f"objective:{name}"
+        fig, ax = plt.subplots(figsize=(6.4, 3.6))
+        vals = done[col].to_numpy(np.float64)
+        ax.plot(done["trial"], vals, "o", ms=3, alpha=0.6, label="trial (tuning runs)")
+        best = (
+            np.maximum.accumulate(vals) if direction == "maximize" else np.minimum.accumulate(vals)
+        )
+        ax.step(done["trial"], best, where="post", color="C3", label="best so far")
+        ax.set_xlabel("trial")
+        ax.set_ylabel(name)
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        path = fig_dir / f"history-{_slug(name)}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        out.append((path, f"Optimisation history of {name} ({direction}), on the tuning runs"))
+    if len(plan.objectives) >= 2:
+        (x, dx), (y, dy) = plan.objectives[:2]
+        fig, ax = plt.subplots(figsize=(6.4, 4.4))
+        ax.plot(
+            done[f"objective:{x}"],
+            done[f"objective:{y}"],
+            "o",
+            ms=3,
+            alpha=0.4,
+            color="0.5",
+            label="trials (tuning runs)",
+        )
+        front = {t.number for t in study.best_trials}
+        f = done[done["trial"].isin(front)]
+        ax.plot(
+            f[f"objective:{x}"],
+            f[f"objective:{y}"],
+            "o",
+            ms=5,
+            color="C0",
+            label="Pareto front (tuning runs)",
+        )
+        if (
+            v is not None
+            and x.split("@")[0] == "removed_pct_mean"
+            and y.split("@")[0] == "invite_energy_mean"
+        ):
+            for i, (scen, g) in enumerate(v.groupby("scenario", sort=False)):
+                for r in g.to_dict("records"):
+                    builtin = r["trial"] < 0
+                    xm, (xl, xh) = r["removed_pct_mean"], r["removed_pct_ci"]
+                    ym, (yl, yh) = r["invite_energy_mean"], r["invite_energy_ci"]
+                    ax.errorbar(
+                        xm,
+                        ym,
+                        xerr=[[xm - xl], [xh - xm]],
+                        yerr=[[ym - yl], [yh - ym]],
+                        fmt="s" if builtin else "D",
+                        ms=6 if builtin else 4,
+                        color=f"C{(i + 1) % 10}" if not builtin else "k",
+                        alpha=0.9,
+                    )
+                    if builtin:
+                        ax.annotate(
+                            f"{r['heuristic']} ({scen})",
+                            (xm, ym),
+                            fontsize=7,
+                            xytext=(4, 4),
+                            textcoords="offset points",
+                        )
+            ax.plot([], [], "D", color="C1", label="Pareto points, held out (95 % CI)")
+            ax.plot([], [], "s", color="k", label="built-ins, held out (95 % CI)")
+        ax.set_xlabel(f"{x} ({dx})")
+        ax.set_ylabel(f"{y} ({dy})")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        path = fig_dir / "pareto.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        out.append(
+            (
+                path,
+                "Pareto front: tuning scores of every trial, held-out means of the front and the built-ins",
+            )
+        )
+    return out
+
+
+def _slug(text: str) -> str:
+    return "".join(c if c.isalnum() else "-" for c in text)
+
+
+def _importances(study: Any, plan: TunePlan) -> pd.DataFrame | None:
+    import optuna
+
+    done = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+    if len(done) < 4 or len(plan.params) < 1:
+        return None
+    rows = []
+    for i, (name, _) in enumerate(plan.objectives):
+        try:
+            imp = optuna.importance.get_param_importances(
+                study,
+                target=lambda t, i=i: t.values[i],
+                evaluator=optuna.importance.FanovaImportanceEvaluator(seed=0),
+            )
+        except (RuntimeError, ValueError):
+            continue
+        for key, value in imp.items():
+            rows.append({"objective": name, "parameter": key, "importance": f"{value:.3f}"})
+    return pd.DataFrame(rows) if rows else None
+
+
+def write_report(plan: TunePlan, study: Any, out: Path) -> list[Path]:
+    """``DIR/report.md`` and a self-contained ``DIR/report.html``."""
+    from emoswarm.tune.run import TRIALS_FILE, trial_values
+
+    out = Path(out)
+    trials = read_table(out / TRIALS_FILE)
+    held = out / HELDOUT_FILE
+    power = {c.name: c.invite.power for c in plan.scenarios}
+    v = verdicts(read_table(held), power) if held.is_file() else None
+    cands = candidates(study, plan)
+    rep = Report()
+    rep.h(1, f"emoswarm tune: {plan.study_name}")
+    done = int((trials["state"] == "COMPLETE").sum()) if len(trials) else 0
+    rep.p(f"{plan.describe()}. {done} trials complete.")
+    rep.p(
+        f"Tuning runs: seed {plan.spec.seed}, runs 0..{plan.spec.runs - 1} (the same for every "
+        f"trial). Held-out runs: seed {plan.spec.seed}, runs {plan.heldout_runs.start}.."
+        f"{plan.heldout_runs.stop - 1} ({plan.spec.heldout_runs} per heuristic), never used in "
+        "tuning."
+        + (
+            " Fewer than the 500 held-out runs a verdict should rest on."
+            if plan.spec.heldout_runs < 500
+            else ""
+        )
+    )
+    rep.h(2, "Held-out verdicts")
+    if v is None:
+        rep.p("No held-out check was run (`--no-heldout`): there are no verdicts.")
+    else:
+        tuned = [n for n, _ in cands]
+        for line in heldout_lines(v, tuned):
+            rep.p(line)
+        rep.table(verdict_table(v))
+        rep.p(
+            "Paired differences are per run (same seed and run index, so the same prey layout "
+            "and random streams): mean [95 % bootstrap CI], Wilcoxon signed-rank p. The built-ins "
+            "run the scenario without the tuned configuration keys."
+        )
+    rep.h(2, "Tuning scores (optimistic)")
+    rep.p(
+        "These are the values on the tuning runs, where each candidate was selected among all "
+        "trials: they overstate what the candidate does on fresh runs. Only the table above "
+        "judges."
+    )
+    rows = []
+    for name, t in cands:
+        row = {"candidate": name, "trial": t.number}
+        for (obj, _), val in zip(plan.objectives, t.values, strict=True):
+            row[obj] = fmt(val, 3)
+        row.update({k: str(val) for k, val in trial_values(plan, t.params).items()})
+        rows.append(row)
+    if rows:
+        rep.table(pd.DataFrame(rows))
+    imp = _importances(study, plan)
+    if imp is not None:
+        rep.h(2, "Parameter importances (Optuna, fANOVA)")
+        rep.table(imp)
+    rep.h(2, "Figures")
+    for path, caption in _figures(plan, study, trials, v, out / "figures"):
+        rep.fig(path, caption, out)
+    envmap = out / "environments" / "map.png"
+    if envmap.is_file():
+        rep.fig(envmap, "Threshold map: tuned thresholds against the environment features", out)
+    md, page = out / "report.md", out / "report.html"
+    write_text(render_markdown(rep), md)
+    write_text(render_html(rep, f"emoswarm tune: {plan.study_name}"), page)
+    return [md, page]
+
+
+def heldout_summary(plan: TunePlan, study: Any, out: Path) -> str:
+    """The held-out verdicts as printed by the command (read back from heldout.parquet)."""
+    held = Path(out) / HELDOUT_FILE
+    if not held.is_file():
+        return "no held-out check"
+    v = verdicts(read_table(held), {c.name: c.invite.power for c in plan.scenarios})
+    lines = [f"held-out ({plan.spec.heldout_runs} fresh runs per heuristic):"]
+    for r in v.to_dict("records"):
+        lines.append(
+            f"  {r['scenario']:<10} {r['heuristic']:<10} removed {r['removed_pct_mean']:5.1f} % "
+            f"{_ci(r['removed_pct_ci'])}  >=50 %: {r['reach_50']:>4}  "
+            f"energy {r['invite_energy_mean']:8.2f} {_ci(r['invite_energy_ci'], 2)}"
+        )
+    lines += [
+        line.replace("**", "").replace("`", "")
+        for line in heldout_lines(v, [n for n, _ in candidates(study, plan)])
+    ]
+    return "\n".join(lines)

@@ -1,0 +1,378 @@
+"""Tune files: the search space, the objectives and the budget, validated before anything runs.
+
+A tune file (TOML) uses the key style of sweep files::
+
+    scenario = "paper-a"            # a shipped scenario or a TOML file; or a list of them
+    heuristic = "hl"                # the starting heuristic (a name or a heuristic file)
+    runs = 50                       # runs per trial: run indices 0 .. runs-1, the same every trial
+    seed = 0
+    trials = 60                     # budget in trials; timeout = 600 adds a wall-time budget [s]
+    sampler = "tpe"                 # tpe (default), nsga2, cmaes, random
+    sampler_seed = 0
+    parallel = 4                    # trials in flight at once (fixes which trials are asked)
+    heldout_runs = 500              # fresh runs per candidate in the held-out check
+    combine = "mean"                # several scenarios: "mean" of each metric, or "separate"
+    [set]                           # keys fixed for every trial
+    steps = 1500
+    [space]                         # any heuristic.* key and any configuration key
+    "heuristic.hunger_threshold" = [1.0, 100.0]
+    "hunger.step_down" = { low = 0.25, high = 4.0, log = true }
+    "heuristic.invite_states" = { choices = [["HL-LH"], ["HL-LH", "HH-LH"]] }
+    [objectives]                    # metric -> "maximize" | "minimize"
+    removed_pct_mean = "maximize"
+
+A range of two integers draws integers; ``{ low, high, log, step }`` is a range with options;
+``{ choices = [...] }`` a categorical choice (any TOML values, lists included). Every key of
+the space is tried at both ends of its range (and every choice) before anything runs, so a
+value the model refuses is reported by its key now, not as a failed trial later.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import tomllib
+from dataclasses import dataclass
+from importlib.metadata import version
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from emoswarm.config import Config, ConfigError, format_validation_error, load_scenario
+from emoswarm.engine import make_params
+from emoswarm.heuristics import Heuristic, resolve_heuristic
+from emoswarm.simulate import resolve
+from emoswarm.sweep.plan import _flatten, _heuristic_data, _is_number, _locate
+from emoswarm.tune.objective import check_metric
+
+__all__ = [
+    "HELDOUT_FIRST",
+    "MAX_TUNING_RUNS",
+    "Param",
+    "TunePlan",
+    "TuneSpec",
+    "load_tune",
+    "plan_tune",
+]
+
+#: Tuning uses run indices 0 .. runs-1; held-out runs start here, so the two never meet.
+HELDOUT_FIRST = 1_000_000
+MAX_TUNING_RUNS = HELDOUT_FIRST
+SAMPLERS = ("tpe", "nsga2", "cmaes", "random")
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class EnvironmentFamily(_Model):
+    """Environments drawn from ranges or choices over configuration keys."""
+
+    train: int = Field(ge=2, le=1000, description="training environments to tune on")
+    heldout: int = Field(ge=1, le=1000, description="held-out environments to judge the map on")
+    seed: int = Field(0, ge=0, description="seed of the environments' draw")
+    space: dict[str, Any] = Field(description="configuration key -> range or choices")
+    features: list[str] | None = Field(
+        None, description="environment features of the map (default: the keys of the space)"
+    )
+
+
+class TuneSpec(_Model):
+    """The schema of a tune file (see the module docstring)."""
+
+    name: str | None = Field(None, description="study name (default: from the file's content)")
+    scenario: str | list[str] = Field("paper-a", description="scenario name(s) or TOML file(s)")
+    combine: Literal["mean", "separate"] = Field(
+        "mean", description="several scenarios: average each metric, or one objective each"
+    )
+    heuristic: str = Field("hl", description="the starting heuristic: a name or a TOML file")
+    runs: int = Field(50, ge=2, le=MAX_TUNING_RUNS, description="runs per trial")
+    seed: int = Field(0, ge=0, lt=2**63, description="seed of every run")
+    trials: int = Field(60, ge=1, le=1_000_000, description="trials in total")
+    timeout: float | None = Field(None, gt=0, description="wall-time budget of one call [s]")
+    sampler: Literal["tpe", "nsga2", "cmaes", "random"] = Field("tpe", description="sampler")
+    sampler_seed: int = Field(0, ge=0, lt=2**32, description="seed of the sampler")
+    parallel: int = Field(4, ge=1, le=4096, description="trials in flight at once")
+    heldout_runs: int = Field(500, ge=2, le=1_000_000, description="held-out runs per candidate")
+    set: dict[str, Any] = Field(default_factory=dict, description="keys fixed for every trial")
+    space: dict[str, Any] = Field(description="key -> [low, high], {low, high, log}, {choices}")
+    objectives: dict[str, Literal["maximize", "minimize"]] = Field(
+        min_length=1, description="metric -> maximize or minimize"
+    )
+    environments: EnvironmentFamily | None = Field(None, description="an environment family")
+
+
+@dataclass(frozen=True)
+class Param:
+    """One dimension of the search space."""
+
+    key: str
+    kind: Literal["float", "int", "categorical"]
+    low: float | int | None = None
+    high: float | int | None = None
+    log: bool = False
+    step: float | int | None = None
+    choices: tuple[Any, ...] = ()
+
+    def distribution(self) -> Any:
+        import optuna.distributions as d
+
+        if self.kind == "categorical":
+            # Optuna stores choices as plain values; a list (a set of states) goes as JSON.
+            return d.CategoricalDistribution([_encode(c) for c in self.choices])
+        if self.kind == "int":
+            return d.IntDistribution(
+                int(self.low), int(self.high), log=self.log, step=self.step or 1
+            )
+        return d.FloatDistribution(float(self.low), float(self.high), log=self.log, step=self.step)
+
+    def value(self, stored: Any) -> Any:
+        """The configuration value of an Optuna parameter value."""
+        return _decode(stored) if self.kind == "categorical" else stored
+
+    def corners(self) -> list[Any]:
+        if self.kind == "categorical":
+            return list(self.choices)
+        return [self.low, self.high]
+
+
+def _encode(value: Any) -> Any:
+    if isinstance(value, list | dict):
+        return json.dumps(value)
+    return value
+
+
+def _decode(value: Any) -> Any:
+    if isinstance(value, str) and value[:1] in "[{":
+        return json.loads(value)
+    return value
+
+
+_OPTIONS = {"low", "high", "log", "step", "choices"}
+
+
+def _flatten_space(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Dotted keys, stopping at a table of range options (``{ low, high, log }``)."""
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        dotted = f"{prefix}{key}"
+        if isinstance(value, dict) and value and not (set(value) & _OPTIONS):
+            out.update(_flatten_space(value, f"{dotted}."))
+        else:
+            out[dotted] = value
+    return out
+
+
+def parse_param(key: str, raw: Any, where: str = "space") -> Param:
+    """One search dimension from its TOML form; ConfigError naming the key otherwise."""
+    label = f"{where} key '{key}'"
+    if isinstance(raw, list):
+        if not (len(raw) == 2 and all(map(_is_number, raw))):
+            raise ConfigError(
+                f"{label} = {raw!r}: a range is [low, high], two numbers "
+                "(or { low, high, log, step }, or { choices = [...] })"
+            )
+        raw = {"low": raw[0], "high": raw[1]}
+    if not isinstance(raw, dict):
+        raise ConfigError(
+            f"{label} = {raw!r}: must be [low, high], {{ low, high, log, step }} or "
+            "{ choices = [...] }"
+        )
+    if "choices" in raw:
+        extra = set(raw) - {"choices"}
+        if extra:
+            raise ConfigError(f"{label}: unknown option '{sorted(extra)[0]}' beside choices")
+        choices = raw["choices"]
+        if not isinstance(choices, list) or not choices:
+            raise ConfigError(f"{label}: choices = {choices!r}: give a non-empty list")
+        encoded = [json.dumps(c, sort_keys=True) for c in choices]
+        if len(set(encoded)) != len(encoded):
+            raise ConfigError(f"{label}: choices = {choices!r}: a choice repeats")
+        return Param(key, "categorical", choices=tuple(choices))
+    extra = set(raw) - {"low", "high", "log", "step"}
+    if extra:
+        raise ConfigError(
+            f"{label}: unknown option '{sorted(extra)[0]}' (allowed: low, high, log, step, "
+            "or choices alone)"
+        )
+    if "low" not in raw or "high" not in raw:
+        raise ConfigError(f"{label} = {raw!r}: a range needs both low and high")
+    low, high = raw["low"], raw["high"]
+    if not (_is_number(low) and _is_number(high)):
+        raise ConfigError(f"{label}: low = {low!r}, high = {high!r}: must be numbers")
+    if low >= high:
+        raise ConfigError(f"{label}: low = {low!r} must be below high = {high!r}")
+    log = raw.get("log", False)
+    if not isinstance(log, bool):
+        raise ConfigError(f"{label}: log = {log!r}: must be true or false")
+    if log and low <= 0:
+        raise ConfigError(f"{label}: log = true needs low > 0 (got low = {low!r})")
+    step = raw.get("step")
+    if step is not None and (not _is_number(step) or step <= 0):
+        raise ConfigError(f"{label}: step = {step!r}: must be a number > 0")
+    if step is not None and log:
+        raise ConfigError(f"{label}: step and log = true cannot be combined")
+    kind: Literal["float", "int"] = (
+        "int"
+        if isinstance(low, int)
+        and isinstance(high, int)
+        and (step is None or isinstance(step, int))
+        else "float"
+    )
+    return Param(key, kind, low=low, high=high, log=log, step=step)
+
+
+@dataclass(frozen=True)
+class TunePlan:
+    """A validated tune file: scenarios, starting heuristic, space, objectives and identity."""
+
+    spec: TuneSpec
+    source: str
+    base_dir: Path | None
+    scenarios: tuple[Config, ...]  # each with [set] applied
+    heuristic: Heuristic
+    params: tuple[Param, ...]
+    objectives: tuple[tuple[str, str], ...]  # (objective name, direction)
+    metrics: tuple[tuple[str, str], ...]  # (metric, direction) as written in the file
+    fingerprint: str
+    stored: dict[str, Any]
+
+    @property
+    def directions(self) -> list[str]:
+        return [d for _, d in self.objectives]
+
+    @property
+    def study_name(self) -> str:
+        return self.spec.name or f"emoswarm-tune-{self.fingerprint[:12]}"
+
+    @property
+    def tuning_runs(self) -> range:
+        return range(self.spec.runs)
+
+    @property
+    def heldout_runs(self) -> range:
+        return range(HELDOUT_FIRST, HELDOUT_FIRST + self.spec.heldout_runs)
+
+    def cells(self, values: dict[str, Any]) -> list[tuple[Config, Heuristic]]:
+        """The (configuration, heuristic) per scenario for a point of the space."""
+        return [resolve(c, self.heuristic, values) for c in self.scenarios]
+
+    def describe(self) -> str:
+        names = ", ".join(c.name for c in self.scenarios)
+        objs = ", ".join(f"{n} ({d})" for n, d in self.objectives)
+        return (
+            f"{self.spec.trials} trials x {len(self.scenarios)} scenario(s) [{names}] x "
+            f"{self.spec.runs} runs, {len(self.params)} parameters, sampler {self.spec.sampler}; "
+            f"objectives: {objs}"
+        )
+
+
+def plan_tune(
+    data: dict[str, Any], base_dir: Path | None = None, source: str = "tune file"
+) -> TunePlan:
+    """Validate a tune file's data: every key, range, choice and metric; ConfigError otherwise."""
+    data = dict(data)
+    if isinstance(data.get("set"), dict):
+        data["set"] = _flatten(data["set"])
+    if isinstance(data.get("space"), dict):
+        data["space"] = _flatten_space(data["space"])
+    try:
+        spec = TuneSpec.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(exc, source, TuneSpec)) from None
+    if not spec.space:
+        raise ConfigError(f"{source}: [space] is empty: give at least one key to tune")
+    try:
+        params = tuple(parse_param(k, v) for k, v in spec.space.items())
+        for key, direction in spec.objectives.items():
+            check_metric(key)
+        both = [p.key for p in params if p.key in spec.set]
+        if both:
+            raise ConfigError(f"key '{both[0]}' is both in [set] and in [space]; keep one")
+        names = [spec.scenario] if isinstance(spec.scenario, str) else list(spec.scenario)
+        if not names:
+            raise ConfigError("scenario = []: name at least one scenario")
+        scenarios = tuple(load_scenario(_locate(s, base_dir), spec.set or None) for s in names)
+        if len({c.name for c in scenarios}) != len(scenarios):
+            raise ConfigError(f"scenario = {names}: scenario names repeat")
+        heuristic = resolve_heuristic(_locate(spec.heuristic, base_dir))
+        for c in scenarios:
+            resolve(c, heuristic, {k: v for k, v in spec.set.items()})
+        _try_corners(params, scenarios, heuristic)
+        if spec.sampler == "cmaes" and len(spec.objectives) * _n_split(spec, scenarios) > 1:
+            raise ConfigError(
+                "sampler = 'cmaes' optimises one objective; use nsga2 or tpe for several"
+            )
+        if spec.environments is not None:
+            from emoswarm.tune.envmap import check_family
+
+            check_family(spec.environments, scenarios, heuristic)
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+
+    metrics = tuple(spec.objectives.items())
+    if spec.combine == "separate" and len(scenarios) > 1:
+        objectives = tuple((f"{m}@{c.name}", d) for m, d in metrics for c in scenarios)
+    else:
+        objectives = metrics
+    identity = {
+        "emoswarm": version("emoswarm"),
+        "scenarios": [c.to_dict() for c in scenarios],
+        "heuristic": _heuristic_data(heuristic),
+        "runs": spec.runs,
+        "seed": spec.seed,
+        "space": {k: json.dumps(v, sort_keys=True) for k, v in spec.space.items()},
+        "objectives": [list(o) for o in objectives],
+        "sampler": spec.sampler,
+        "sampler_seed": spec.sampler_seed,
+        "parallel": spec.parallel,
+        "heldout_runs": spec.heldout_runs,
+        "environments": None if spec.environments is None else spec.environments.model_dump(),
+    }
+    fingerprint = hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()
+    stored = {"fingerprint": fingerprint, "tune": spec.model_dump(mode="json", exclude_none=True)}
+    return TunePlan(
+        spec,
+        source,
+        base_dir,
+        scenarios,
+        heuristic,
+        params,
+        objectives,
+        metrics,
+        fingerprint,
+        stored,
+    )
+
+
+def _n_split(spec: TuneSpec, scenarios: tuple[Config, ...]) -> int:
+    return len(scenarios) if spec.combine == "separate" else 1
+
+
+def _try_corners(params: tuple[Param, ...], scenarios: tuple[Config, ...], h: Heuristic) -> None:
+    """Each key at each end of its range (others at their low end) must make a valid model."""
+    lows = {p.key: p.corners()[0] for p in params}
+    for p in params:
+        for value in p.corners():
+            point = {**lows, p.key: value}
+            for c in scenarios:
+                try:
+                    config, hp = resolve(c, h, point)
+                    make_params(config, hp)
+                except ConfigError as exc:
+                    raise ConfigError(
+                        f"space key '{p.key}' = {value!r} is refused: {exc}"
+                    ) from None
+
+
+def load_tune(path: Path | str) -> TunePlan:
+    """Read and validate a tune file."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"cannot read tune file '{path}': {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"tune file '{path}' is not valid TOML: {exc}") from None
+    return plan_tune(data, base_dir=path.parent, source=f"tune file '{path}'")
