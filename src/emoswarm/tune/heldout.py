@@ -152,10 +152,7 @@ def run_heldout(
 def _paired(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float, float]:
     d = a - b
     lo, hi = bootstrap_ci(d)
-    if np.all(d == 0):
-        p = 1.0
-    else:
-        p = float(stats.wilcoxon(a, b, zero_method="wilcox").pvalue)
+    p = 1.0 if np.all(d == 0) else float(stats.wilcoxon(a, b, zero_method="wilcox").pvalue)
     return float(d.mean()), lo, hi, p
 
 

@@ -100,6 +100,8 @@ def open_storage(url: str) -> Any:
     import optuna
     from optuna.storages import RDBStorage
 
+    # Heartbeats and their retry callback are marked experimental by Optuna; we rely on them.
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
     kwargs: dict[str, Any] = {"heartbeat_stale_trial_callback": _retry()}
     if url.startswith("sqlite"):
         kwargs["engine_kwargs"] = {"connect_args": {"timeout": 60}}

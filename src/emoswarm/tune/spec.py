@@ -285,7 +285,7 @@ def plan_tune(
         raise ConfigError(f"{source}: [space] is empty: give at least one key to tune")
     try:
         params = tuple(parse_param(k, v) for k, v in spec.space.items())
-        for key, direction in spec.objectives.items():
+        for key, _direction in spec.objectives.items():
             check_metric(key)
         both = [p.key for p in params if p.key in spec.set]
         if both:

@@ -1,0 +1,287 @@
+"""emoswarm tune: tune files, metrics, the ask-and-tell loop, held-out runs and best.toml."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+from distributed import Client
+
+from emoswarm.cli import main
+from emoswarm.config import ConfigError, load_scenario
+from emoswarm.simulate import simulate
+from emoswarm.tune import HELDOUT_FIRST, load_tune, metric, plan_tune
+from emoswarm.tune.heldout import heldout_pairs
+from emoswarm.tune.run import evaluate, run_tune
+
+TUNE = """
+scenario = "paper-a"
+heuristic = "hl"
+runs = 6
+seed = 5
+trials = 6
+parallel = 2
+heldout_runs = 12
+sampler = "tpe"
+sampler_seed = 7
+[set]
+steps = 200
+[space]
+"heuristic.hunger_threshold" = [1.0, 100.0]
+"heuristic.loneliness_threshold" = [1.0, 100.0]
+"hunger.step_down" = { low = 0.25, high = 4.0, log = true }
+"heuristic.invite_states" = { choices = [["HL-LH"], ["HL-LH", "HH-LH"]] }
+[objectives]
+removed_pct_mean = "maximize"
+"""
+
+
+@pytest.fixture(scope="module")
+def client():
+    with Client(processes=False, n_workers=1, threads_per_worker=2, dashboard_address=None) as c:
+        yield c
+
+
+def write(tmp_path: Path, text: str, name: str = "tune.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+# --------------------------------------------------------------------------- bad input
+
+
+BAD = {
+    "unknown top key": ("trials = 6", "trials = 6\nbudget = 3", "budget"),
+    "unknown space key": (
+        '"heuristic.hunger_threshold" = [1.0, 100.0]',
+        '"heuristic.hunger_treshold" = [1.0, 100.0]',
+        "hunger_treshold",
+    ),
+    "unknown config key": (
+        '"hunger.step_down" = { low = 0.25, high = 4.0, log = true }',
+        '"hunger.step_dwn" = { low = 0.25, high = 4.0, log = true }',
+        "step_dwn",
+    ),
+    "range out of bounds": (
+        '"heuristic.hunger_threshold" = [1.0, 100.0]',
+        '"heuristic.hunger_threshold" = [1.0, 200.0]',
+        "hunger_threshold",
+    ),
+    "low above high": (
+        '"heuristic.hunger_threshold" = [1.0, 100.0]',
+        '"heuristic.hunger_threshold" = [60.0, 10.0]',
+        "must be below high",
+    ),
+    "range not two numbers": (
+        '"heuristic.hunger_threshold" = [1.0, 100.0]',
+        '"heuristic.hunger_threshold" = [1.0]',
+        "[low, high]",
+    ),
+    "log with low 0": (
+        "low = 0.25, high = 4.0, log = true",
+        "low = 0.0, high = 4.0, log = true",
+        "log = true needs low > 0",
+    ),
+    "bad range option": ("log = true }", "log = true, scale = 2 }", "scale"),
+    "bad choice": ('[["HL-LH"], ["HL-LH", "HH-LH"]]', '[["HL-LH"], ["HL-XX"]]', "invite_states"),
+    "empty choices": ('[["HL-LH"], ["HL-LH", "HH-LH"]]', "[]", "non-empty"),
+    "unknown metric": ('removed_pct_mean = "maximize"', 'removed_mean = "maximize"', "reach_K"),
+    "bad reach level": ('removed_pct_mean = "maximize"', 'reach_150 = "maximize"', "reach_150"),
+    "bad direction": ('removed_pct_mean = "maximize"', 'removed_pct_mean = "up"', "maximize"),
+    "bad sampler": ('sampler = "tpe"', 'sampler = "grid"', "nsga2"),
+    "cmaes with two objectives": (
+        'sampler = "tpe"\nsampler_seed = 7',
+        'sampler = "cmaes"\nsampler_seed = 7\n[objectives]\nreach_50 = "maximize"\n'
+        'invite_energy_mean = "minimize"\n[set]\nsteps = 200\n[space]\n'
+        '"heuristic.hunger_threshold" = [1.0, 100.0]\n[x]',
+        "cmaes",
+    ),
+    "runs too many": ("runs = 6", f"runs = {HELDOUT_FIRST + 1}", "runs"),
+    "key in set and space": ("steps = 200", "steps = 200\nheuristic.hunger_threshold = 3", "both"),
+    "unknown scenario": ('scenario = "paper-a"', 'scenario = "paper-z"', "paper-z"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD), ids=list(BAD))
+def test_bad_tune_file_exits_2_and_writes_nothing(tmp_path, case):
+    old, new, expected = BAD[case]
+    assert old in TUNE
+    text = TUNE.replace(old, new, 1)
+    if case == "cmaes with two objectives":
+        text = text.split("[x]")[0]
+    path = write(tmp_path, text)
+    out = tmp_path / "out"
+    res = CliRunner().invoke(main, ["tune", str(path), "--out", str(out), "--no-progress"])
+    assert res.exit_code == 2, res.output
+    assert expected in res.output
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "args, expected",
+    [
+        (["--trials", "0"], "--trials"),
+        (["--storage", "nosuchdb://x"], "--storage"),
+        (["--scheduler", "tcp://127.0.0.1:9", "--workers", "2"], "--workers"),
+    ],
+)
+def test_bad_options_exit_2_and_write_nothing(tmp_path, args, expected):
+    path = write(tmp_path, TUNE)
+    out = tmp_path / "out"
+    res = CliRunner().invoke(main, ["tune", str(path), "--out", str(out), "--no-progress", *args])
+    assert res.exit_code == 2, res.output
+    assert expected in res.output
+    assert not out.exists()
+
+
+def test_out_that_is_a_file_or_holds_something_else_is_refused(tmp_path):
+    path = write(tmp_path, TUNE)
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    res = CliRunner().invoke(main, ["tune", str(path), "--out", str(a_file)])
+    assert res.exit_code == 2 and "not a folder" in res.output
+    full = tmp_path / "full"
+    full.mkdir()
+    (full / "notes.txt").write_text("mine")
+    res = CliRunner().invoke(main, ["tune", str(path), "--out", str(full)])
+    assert res.exit_code == 2 and "not empty" in res.output
+    assert sorted(p.name for p in full.iterdir()) == ["notes.txt"]
+
+
+# --------------------------------------------------------------------------- metrics
+
+
+def test_metrics_from_a_run_table():
+    config = load_scenario("paper-a", {"steps": 200})
+    table = simulate(config, "rsii", runs=8, seed=2)
+    assert metric("removed_pct_mean", table, config) == pytest.approx(table.removed_pct.mean())
+    assert metric("invite_energy_mean", table, config) == pytest.approx(
+        0.05 * table.invite_steps.mean()
+    )
+    assert metric("reach_5", table, config) == pytest.approx((table.removed_pct >= 5).mean())
+    assert metric("nu_median", table, config) == pytest.approx(np.median(table.nu))
+    never = table.steps_to_half.isna().sum()
+    assert metric("steps_to_half_median", table, config) == (201 if never > 4 else pytest.approx(
+        np.median(table.steps_to_half.astype("Float64").fillna(201).to_numpy(float))
+    ))  # fmt: skip
+    rs = simulate(config, "rs", runs=4, seed=2)
+    assert metric("nu_median", rs, config) == np.inf
+    assert metric("invite_energy_mean", rs, config) == 0.0
+
+
+def test_several_scenarios_average_or_separate(tmp_path):
+    text = TUNE.replace('scenario = "paper-a"', 'scenario = ["paper-a", "paper-b"]')
+    plan = plan_tune(tomllib.loads(text))
+    assert [n for n, _ in plan.objectives] == ["removed_pct_mean"]
+    sep = plan_tune(tomllib.loads(text.replace("runs = 6", 'runs = 6\ncombine = "separate"')))
+    assert [n for n, _ in sep.objectives] == [
+        "removed_pct_mean@paper-a",
+        "removed_pct_mean@paper-b",
+    ]
+    values = {"heuristic.hunger_threshold": 40.0, "heuristic.loneliness_threshold": 60.0}
+    values |= {"hunger.step_down": 1.0, "heuristic.invite_states": ["HL-LH"]}
+    m = evaluate(plan, values)
+    assert m["removed_pct_mean"] == pytest.approx(
+        (m["removed_pct_mean@paper-a"] + m["removed_pct_mean@paper-b"]) / 2
+    )
+
+
+# --------------------------------------------------------------------------- the search
+
+
+def _trials(out: Path) -> pd.DataFrame:
+    return pd.read_parquet(out / "trials.parquet")
+
+
+@pytest.fixture(scope="module")
+def tuned(tmp_path_factory, client):
+    tmp = tmp_path_factory.mktemp("tune")
+    plan = load_tune(write(tmp, TUNE))
+    out = tmp / "a"
+    result = run_tune(plan, out, client=client, progress=False, echo=lambda s: None)
+    return plan, out, result
+
+
+def test_fixed_sampler_seed_gives_the_same_trials(tuned, client, tmp_path):
+    plan, out, _ = tuned
+    again = tmp_path / "b"
+    run_tune(plan, again, client=client, progress=False, heldout=False, report=False)
+    cols = [p.key for p in plan.params] + ["objective:removed_pct_mean", "state"]
+    a, b = _trials(out), _trials(again)
+    assert len(a) == plan.spec.trials
+    pd.testing.assert_frame_equal(a[cols], b[cols])
+    # and each trial's metric is what the point gives computed directly
+    row = a.iloc[3]
+    values = {p.key: p.value(row[p.key]) for p in plan.params}
+    assert evaluate(plan, values)["removed_pct_mean"] == row["objective:removed_pct_mean"]
+
+
+def test_outputs_and_resume_to_more_trials(tuned, client):
+    plan, out, result = tuned
+    for name in ("study.db", "trials.parquet", "best.toml", "heldout.parquet", "report.md"):
+        assert (out / name).is_file(), name
+    html = (out / "report.html").read_text()
+    assert "data:image/png;base64" in html and "Held-out verdicts" in html
+    assert "optimistic" in (out / "report.md").read_text()
+    assert result.told == plan.spec.trials
+    again = run_tune(plan, out, trials=8, client=client, progress=False, heldout=False)
+    assert again.resumed and again.told == 2
+    assert (_trials(out)["state"] == "COMPLETE").sum() == 8
+    nothing = run_tune(plan, out, trials=8, client=client, progress=False, heldout=False)
+    assert nothing.told == 0
+
+
+def test_another_study_is_refused_unless_force(tuned, client, tmp_path):
+    plan, out, _ = tuned
+    other = write(tmp_path, TUNE.replace("seed = 5", "seed = 6"))
+    before = (out / "tune.toml").read_bytes()
+    res = CliRunner().invoke(main, ["tune", str(other), "--out", str(out), "--no-progress"])
+    assert res.exit_code == 2 and "another study" in res.output
+    assert (out / "tune.toml").read_bytes() == before
+    copy = tmp_path / "copy"
+    run_tune(plan, copy, trials=2, client=client, progress=False, heldout=False, report=False)
+    forced = run_tune(
+        load_tune(other), copy, trials=2, client=client, force=True, progress=False,
+        heldout=False, report=False,
+    )  # fmt: skip
+    assert not forced.resumed and forced.told == 2
+    assert len(_trials(copy)) == 2
+
+
+# --------------------------------------------------------------------------- held out
+
+
+def test_heldout_pairs_never_meet_tuning_pairs(tuned, monkeypatch):
+    plan, out, _ = tuned
+    pairs = heldout_pairs(plan)
+    assert len(pairs) == plan.spec.heldout_runs
+    assert not pairs & {(plan.spec.seed, r) for r in plan.tuning_runs}
+    held = pd.read_parquet(out / "heldout.parquet")
+    assert set(held.heuristic) == {"best", "hl", "rsii", "rs"}
+    assert held.run.min() >= HELDOUT_FIRST and (held.seed == plan.spec.seed).all()
+    assert held.groupby("heuristic").size().eq(plan.spec.heldout_runs).all()
+    # the check in the code fires when the two sets meet
+    monkeypatch.setattr(type(plan), "heldout_runs", property(lambda self: range(3, 9)))
+    with pytest.raises(RuntimeError, match="overlap"):
+        heldout_pairs(plan)
+
+
+def test_best_toml_round_trips_through_emoswarm_run(tuned, tmp_path):
+    plan, out, result = tuned
+    best = result.study.best_trial
+    run_out = tmp_path / "run"
+    res = CliRunner().invoke(
+        main,
+        ["run", str(out / "best-paper-a.toml"), "-H", str(out / "best.toml"), "--runs", "6"]
+        + ["--seed", "5", "--out", str(run_out), "--no-progress"],
+    )
+    assert res.exit_code == 0, res.output
+    table = pd.read_parquet(run_out / "runs.parquet")
+    assert table.removed_pct.mean() == best.value
+    data = tomllib.loads((out / "best.toml").read_text())
+    assert data["hunger_threshold"] == best.params["heuristic.hunger_threshold"]
