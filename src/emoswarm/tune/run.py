@@ -151,6 +151,13 @@ def open_study(plan: TunePlan, storage: Any, force: bool = False) -> Any:
     if name in names:
         probe = optuna.load_study(study_name=name, storage=storage)
         stored = probe.user_attrs.get("emoswarm_fingerprint")
+        for _ in range(50):  # another client may have just created it: give it time to sign
+            if stored is not None:
+                break
+            time.sleep(0.1)
+            stored = optuna.load_study(study_name=name, storage=storage).user_attrs.get(
+                "emoswarm_fingerprint"
+            )
         if stored != plan.fingerprint:
             if not force:
                 raise ConfigError(
