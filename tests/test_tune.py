@@ -12,7 +12,7 @@ from click.testing import CliRunner
 from distributed import Client
 
 from emoswarm.cli import main
-from emoswarm.config import ConfigError, load_scenario
+from emoswarm.config import load_scenario
 from emoswarm.simulate import simulate
 from emoswarm.tune import HELDOUT_FIRST, load_tune, metric, plan_tune
 from emoswarm.tune.heldout import heldout_pairs

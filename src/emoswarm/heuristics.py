@@ -23,7 +23,14 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from emoswarm.config import ConfigError, format_validation_error
 
-__all__ = ["BUILTIN", "STATES", "Heuristic", "resolve_heuristic"]
+__all__ = [
+    "BUILTIN",
+    "STATES",
+    "Heuristic",
+    "environment_features",
+    "resolve_heuristic",
+    "resolve_heuristic_for",
+]
 
 #: The four emotional states in bit order: bit = 2 * hunger_high + loneliness_high.
 STATES: tuple[str, ...] = ("HL-LL", "HL-LH", "HH-LL", "HH-LH")
@@ -125,3 +132,86 @@ def resolve_heuristic(heuristic: str | Path | Heuristic) -> Heuristic:
         raise ConfigError(
             format_validation_error(exc, f"heuristic file '{text}'", Heuristic)
         ) from None
+
+
+# --------------------------------------------------------------------------- threshold maps
+# A threshold map (written by ``emoswarm tune`` for an environment family) is a heuristic file
+# with a [map] table: each mapped field is an intercept plus a coefficient per environment
+# feature, clipped to the field's range. It answers the paper's closing sentence: thresholds
+# "can depend on the configuration of the environment". Self-contained: it needs only the
+# configuration it is run with.
+#
+#     name = "hl-map"
+#     invite_states = ["HL-LH"]
+#     [map.hunger_threshold]
+#     intercept = 41.5
+#     "robots.count" = 0.12        # per robot
+#     "release.count" = -3.0       # per release point
+
+
+def environment_features(config: object) -> dict[str, float]:
+    """Numeric features of a configuration: every numeric dotted key, and a few counts."""
+    data = config.to_dict()  # type: ignore[attr-defined]
+    out: dict[str, float] = {}
+
+    def walk(node: object, prefix: str) -> None:
+        if isinstance(node, dict):
+            for k, v in node.items():
+                walk(v, f"{prefix}{k}.")
+        elif isinstance(node, int | float) and not isinstance(node, bool):
+            out[prefix[:-1]] = float(node)
+
+    walk(data, "")
+    out["release.count"] = float(len(data["release"]["points"]))
+    out["prey.count"] = float(sum(g["count"] for g in data["prey"]["patches"]))
+    out["prey.total"] = float(sum(g["count"] * g["content"] for g in data["prey"]["patches"]))
+    out["prey.largest"] = float(max(g["content"] for g in data["prey"]["patches"]))
+    return out
+
+
+def _map_data(text: str) -> dict | None:
+    path = Path(text)
+    if not (text.endswith(".toml") and path.is_file()):
+        return None
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError(f"cannot read heuristic file '{text}': {exc}") from exc
+    return data if isinstance(data.get("map"), dict) else None
+
+
+def resolve_heuristic_for(heuristic: str | Path | Heuristic, config: object) -> Heuristic:
+    """Like :func:`resolve_heuristic`; a threshold map picks its values from ``config``."""
+    if isinstance(heuristic, Heuristic):
+        return heuristic
+    data = _map_data(str(heuristic))
+    if data is None:
+        return resolve_heuristic(heuristic)
+    where = f"threshold map '{heuristic}'"
+    mapping = data.pop("map")
+    data.setdefault("name", Path(str(heuristic)).stem)
+    features = environment_features(config)
+    for key, terms in mapping.items():
+        field = Heuristic.model_fields.get(key)
+        if field is None or key not in ("hunger_threshold", "loneliness_threshold"):
+            raise ConfigError(
+                f"{where}: key 'map.{key}': only hunger_threshold and loneliness_threshold "
+                "can be mapped"
+            )
+        if not isinstance(terms, dict) or "intercept" not in terms:
+            raise ConfigError(f"{where}: key 'map.{key}' needs an intercept and coefficients")
+        value = float(terms["intercept"])
+        for feature, coef in terms.items():
+            if feature == "intercept":
+                continue
+            if feature not in features:
+                raise ConfigError(
+                    f"{where}: key 'map.{key}.{feature}': unknown feature (known: "
+                    f"{', '.join(sorted(features))})"
+                )
+            value += float(coef) * features[feature]
+        data[key] = min(100.0, max(1.0, value))  # the thresholds' range, [1, 100]
+    try:
+        return Heuristic.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(exc, where, Heuristic)) from None

@@ -18,7 +18,7 @@ import pandas as pd
 
 from emoswarm.config import Config, load_scenario
 from emoswarm.engine import BatchResult, Record, as_runs, run_batch
-from emoswarm.heuristics import Heuristic, resolve_heuristic
+from emoswarm.heuristics import Heuristic, resolve_heuristic_for
 
 __all__ = ["COLUMNS", "SimulationResult", "resolve", "simulate", "simulate_result"]
 
@@ -63,7 +63,7 @@ def resolve(
     h_opts = {k.split(".", 1)[1]: v for k, v in overrides.items() if k.startswith("heuristic.")}
     c_opts = {k: v for k, v in overrides.items() if not k.startswith("heuristic.")}
     config = load_scenario(scenario, c_opts or None)
-    h = resolve_heuristic(heuristic)
+    h = resolve_heuristic_for(heuristic, config)  # a threshold map reads the config
     if h_opts:
         h = h.with_options(**h_opts)
     return config, h

@@ -1,0 +1,319 @@
+"""Thresholds that depend on the environment: tune per training environment, fit a map, judge it.
+
+The paper's closing sentence asks for "a form of learning where the values of Hunger (H) and
+Loneliness (L) parameters at which the emotional state switch takes place can depend on the
+configuration of the environment". A tune file with an ``[environments]`` table describes a
+family: ranges or choices over configuration keys (robot count, prey composition, release
+points, field size, invite range)::
+
+    [environments]
+    train = 8                  # environments to tune on
+    heldout = 4                # environments to judge the map on, never tuned on for the map
+    seed = 0
+    features = ["robots.count", "invite.range"]   # default: the numeric keys of the space
+    [environments.space]
+    "robots.count" = [20, 120]
+    "invite.range" = [5.0, 40.0]
+    "release.points" = { choices = [[[0, 0], [40, 40]], [[0, 0], [40, 0], [0, 40], [40, 40]]] }
+
+The search (the file's ``[space]``, its budget and sampler) runs once per training environment
+into ``DIR/environments/train-NN/``. The map is then fitted by **plain least squares**
+(``numpy.linalg.lstsq``) of each tuned threshold on the features, one linear term per feature:
+with a handful of environments a linear map is what the data can support, its coefficients are
+read directly ("+0.1 per robot"), and it has no hyperparameters to tune on the same few points
+(scikit-learn's ``LinearRegression`` would give the same numbers with one more dependency in the
+way). It is written as ``DIR/threshold-map.toml``, a heuristic file :func:`emoswarm.heuristics.
+resolve_heuristic_for` evaluates for any scenario.
+
+Judged on the held-out environments, on held-out runs: the map against the fixed thresholds of
+50 (the starting heuristic as given) and against a search run for that environment directly (the
+ceiling, ``DIR/environments/heldout-NN/``), paired per run.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from emoswarm.config import Config, ConfigError
+from emoswarm.engine import make_params
+from emoswarm.heuristics import Heuristic, environment_features, resolve_heuristic_for
+from emoswarm.simulate import resolve
+from emoswarm.store import write_table, write_text, write_toml
+from emoswarm.sweep.plan import _heuristic_data
+from emoswarm.sweep.run import compute_chunk
+
+__all__ = ["MAPPABLE", "check_family", "draw_environments", "fit_map", "run_environments"]
+
+MAPPABLE = ("heuristic.hunger_threshold", "heuristic.loneliness_threshold")
+
+
+def _family_params(family: Any) -> list[Any]:
+    from emoswarm.tune.spec import _flatten_space, parse_param
+
+    return [
+        parse_param(k, v, "environments.space") for k, v in _flatten_space(family.space).items()
+    ]
+
+
+def _features(family: Any) -> list[str]:
+    if family.features is not None:
+        return list(family.features)
+    out = []
+    for p in _family_params(family):
+        if p.kind != "categorical":
+            out.append(p.key)
+        elif p.key == "release.points":
+            out.append("release.count")
+        elif p.key == "prey.patches":
+            out.append("prey.count")
+    return out
+
+
+def check_family(family: Any, scenarios: tuple[Config, ...], heuristic: Heuristic) -> None:
+    """The family's keys, ranges and features, validated before anything runs."""
+    params = _family_params(family)
+    if not params:
+        raise ConfigError("[environments] space is empty: give at least one key")
+    if len(scenarios) != 1:
+        raise ConfigError("[environments] needs one base scenario, not a list")
+    for p in params:
+        if p.key.startswith("heuristic."):
+            raise ConfigError(
+                f"environments.space key '{p.key}': environment keys are configuration keys"
+            )
+        for value in p.corners():
+            try:
+                config, h = resolve(scenarios[0], heuristic, {p.key: value})
+                make_params(config, h)
+            except ConfigError as exc:
+                raise ConfigError(
+                    f"environments.space key '{p.key}' = {value!r} is refused: {exc}"
+                ) from None
+    known = environment_features(scenarios[0])
+    for f in _features(family):
+        if f not in known:
+            raise ConfigError(
+                f"environments.features: '{f}' is not a feature (known: {', '.join(sorted(known))})"
+            )
+
+
+def draw_environments(plan: Any) -> list[dict[str, Any]]:
+    """``train + heldout`` environments drawn from the family with its seed."""
+    family = plan.spec.environments
+    rng = np.random.default_rng(family.seed)
+    params = _family_params(family)
+    envs = []
+    for _ in range(family.train + family.heldout):
+        env: dict[str, Any] = {}
+        for p in params:
+            if p.kind == "categorical":
+                env[p.key] = p.choices[int(rng.integers(len(p.choices)))]
+            elif p.kind == "int":
+                env[p.key] = int(rng.integers(int(p.low), int(p.high) + 1))
+            elif p.log:
+                env[p.key] = float(np.exp(rng.uniform(np.log(p.low), np.log(p.high))))
+            else:
+                env[p.key] = float(rng.uniform(p.low, p.high))
+        envs.append(env)
+    return envs
+
+
+def _env_plan(plan: Any, env: dict[str, Any], label: str) -> Any:
+    base = plan.scenarios[0].replace(env)
+    base = base.replace({"name": f"{plan.scenarios[0].name}-{label}"})
+    fp = plan.fingerprint + json.dumps(env, sort_keys=True)
+    import hashlib
+
+    digest = hashlib.sha256(fp.encode()).hexdigest()
+    stored = {**plan.stored, "fingerprint": digest, "environment": env}
+    return replace(plan, scenarios=(base,), fingerprint=digest, stored=stored)
+
+
+def fit_map(
+    tuned: pd.DataFrame, features: list[str], targets: list[str]
+) -> dict[str, dict[str, float]]:
+    """Least-squares coefficients per target: {target: {"intercept": a, feature: b, ...}}."""
+    x = tuned[features].to_numpy(np.float64)
+    design = np.column_stack([np.ones(len(x)), x])
+    out = {}
+    for target in targets:
+        y = tuned[target].to_numpy(np.float64)
+        coef, *_ = np.linalg.lstsq(design, y, rcond=None)
+        out[target] = {"intercept": float(coef[0])} | {
+            f: float(c) for f, c in zip(features, coef[1:], strict=True)
+        }
+    return out
+
+
+def run_environments(
+    plan: Any,
+    out: Path | str,
+    trials: int | None = None,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    force: bool = False,
+    progress: bool = True,
+    echo: Callable[[str], None] = print,
+) -> list[Path]:
+    """Tune per training environment, fit and write the map, judge it on held-out ones."""
+    from distributed import Client
+
+    from emoswarm.sweep.run import _connect, _local_cluster
+    from emoswarm.tune.heldout import candidates, heldout_pairs
+    from emoswarm.tune.run import prepare_out, run_tune, trial_values
+
+    out = Path(out)
+    prepare_out(plan, out, force)
+    family = plan.spec.environments
+    envs = draw_environments(plan)
+    features = _features(family)
+    targets = [p.key for p in plan.params if p.key in MAPPABLE]
+    if not targets:
+        raise ConfigError(f"{plan.source}: [space] must include one of {', '.join(MAPPABLE)}")
+    own_cluster = None
+    client = _connect(scheduler) if scheduler else Client(own_cluster := _local_cluster(workers))
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        write_toml(plan.stored, out / "tune.toml")
+        rows = []
+        best_values = []
+        for i, env in enumerate(envs):
+            kind = "train" if i < family.train else "heldout"
+            label = f"{kind}-{i:02d}"
+            echo(f"environment {label}: {env}")
+            eplan = _env_plan(plan, env, label)
+            res = run_tune(
+                eplan, out / "environments" / label, trials=trials, client=client,
+                force=force, progress=progress, heldout=False, report=False, echo=echo,
+            )  # fmt: skip
+            _, best = candidates(res.study, eplan)[0]
+            values = trial_values(eplan, best.params)
+            best_values.append(values)
+            feats = environment_features(eplan.scenarios[0])
+            rows.append(
+                {"environment": label, "set": kind, "env": json.dumps(env), "score": best.value}
+                | {f: feats[f] for f in features}
+                | {t: values[t] for t in targets}
+            )
+        tuned = pd.DataFrame(rows)
+        train = tuned[tuned["set"] == "train"]
+        coefs = fit_map(train, features, targets)
+        h = plan.heuristic
+        data = _heuristic_data(h) | {"name": f"{h.name}-map"}
+        data["description"] = "threshold map fitted by emoswarm tune (least squares)"
+        data["map"] = {t.split(".", 1)[1]: c for t, c in coefs.items()}
+        map_file = out / "threshold-map.toml"
+        write_toml(data, map_file)
+        write_table(tuned, out / "environments.parquet")
+
+        # judge on the held-out environments, on held-out runs
+        heldout_pairs(plan)
+        runs = plan.heldout_runs
+        jobs = []
+        for i, env in enumerate(envs[family.train :], start=family.train):
+            label = f"heldout-{i:02d}"
+            config = _env_plan(plan, env, label).scenarios[0]
+            # only the mapped thresholds vary; other tuned keys of the space keep the
+            # starting heuristic's and the scenario's values, for all three
+            mapped = resolve_heuristic_for(map_file, config)
+            ceiling = {t: best_values[i][t] for t in targets}
+            _, ceil_h = resolve(config, h, ceiling)
+            for name, hh in (("map", mapped), ("fixed-50", h), ("tuned-here", ceil_h)):
+                jobs.append((label, name, config, hh))
+        futures = [
+            (label, name, client.submit(compute_chunk, c, hh, plan.spec.seed, runs.start,
+                                        runs.stop - 1, pure=False))
+            for label, name, c, hh in jobs
+        ]  # fmt: skip
+        tables = [
+            f.result().assign(environment=label, heuristic=name) for label, name, f in futures
+        ]
+        held = pd.concat(tables, ignore_index=True)
+        write_table(held, out / "heldout.parquet")
+        files = [map_file, out / "environments.parquet", out / "heldout.parquet"]
+        files += _report(plan, out, tuned, coefs, features, targets, held)
+        return files
+    finally:
+        client.close()
+        if own_cluster is not None:
+            own_cluster.close()
+
+
+def _report(plan, out, tuned, coefs, features, targets, held) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from emoswarm.study.report import Report, render_html, render_markdown
+    from emoswarm.study.stats import bootstrap_ci
+    from emoswarm.tune.heldout import _paired
+
+    fig_dir = out / "environments"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    fig, axes = plt.subplots(
+        len(targets), len(features), figsize=(3.2 * len(features), 2.8 * len(targets)),
+        squeeze=False,
+    )  # fmt: skip
+    for r, t in enumerate(targets):
+        for c, f in enumerate(features):
+            ax = axes[r][c]
+            for kind, marker in (("train", "o"), ("heldout", "^")):
+                sub = tuned[tuned["set"] == kind]
+                ax.plot(sub[f], sub[t], marker, label=f"tuned ({kind})")
+            ax.set_xlabel(f)
+            ax.set_ylabel(t.split(".", 1)[1])
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle("Tuned thresholds per environment against its features", fontsize=9)
+    fig.tight_layout()
+    fig_path = fig_dir / "map.png"
+    fig.savefig(fig_path, dpi=110)
+    plt.close(fig)
+
+    rep = Report()
+    rep.h(1, "emoswarm tune: thresholds mapped from the environment")
+    fam = plan.spec.environments
+    rep.p(
+        f"{fam.train} training and {fam.heldout} held-out environments (seed {fam.seed}); "
+        f"{plan.describe()} per environment. Map: plain least squares on {', '.join(features)}."
+    )
+    rep.h(2, "The map")
+    rep.table(
+        pd.DataFrame(
+            [{"threshold": t} | {k: f"{v:.4g}" for k, v in c.items()} for t, c in coefs.items()]
+        )
+    )
+    rep.h(2, "Held-out environments, held-out runs")
+    rows = []
+    for label, g in held.groupby("environment", sort=False):
+        by = {n: x.sort_values("run") for n, x in g.groupby("heuristic")}
+        row = {"environment": label}
+        for n in ("map", "fixed-50", "tuned-here"):
+            pct = by[n]["removed_pct"].to_numpy(np.float64)
+            lo, hi = bootstrap_ci(pct)
+            row[n] = f"{pct.mean():.1f} [{lo:.1f}, {hi:.1f}]"
+        for other in ("fixed-50", "tuned-here"):
+            d = _paired(
+                by["map"]["removed_pct"].to_numpy(np.float64),
+                by[other]["removed_pct"].to_numpy(np.float64),
+            )
+            row[f"map - {other}"] = f"{d[0]:+.1f} [{d[1]:+.1f}, {d[2]:+.1f}] p={d[3]:.2g}"
+        rows.append(row)
+    rep.table(pd.DataFrame(rows))
+    rep.p(
+        "Mean % removed [95 % CI] over the held-out runs; `tuned-here` is the search run on that "
+        "environment itself (the ceiling). Paired differences per run, Wilcoxon p."
+    )
+    rep.table(tuned.drop(columns=["env"]).round(3).astype(str))
+    rep.fig(fig_path, "Tuned thresholds against the environment features", out)
+    md, page = out / "report.md", out / "report.html"
+    write_text(render_markdown(rep), md)
+    write_text(render_html(rep, "emoswarm tune: threshold map"), page)
+    return [md, page]
