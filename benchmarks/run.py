@@ -366,6 +366,10 @@ def main() -> None:
     scale = bench_scale(sizes, 300 if q else 1500, "hl", args.scale_threads)
     plot_scale(scale, HERE / "scaling.png")
     text = report(m, floor, mesa, scale, q)
+    print("4. tune ...", flush=True)  # benchmarks/tune.py: trials per minute, Optuna's share
+    from tune import bench_tune, tune_section
+
+    text += "\n" + tune_section(bench_tune(quick=q))
     args.out.write_text(text, encoding="utf-8")
     print(text)
 

@@ -161,6 +161,7 @@ def run_environments(
     force: bool = False,
     progress: bool = True,
     echo: Callable[[str], None] = print,
+    client: Any = None,
 ) -> list[Path]:
     """Tune per training environment, fit and write the map, judge it on held-out ones."""
     from distributed import Client
@@ -178,7 +179,11 @@ def run_environments(
     if not targets:
         raise ConfigError(f"{plan.source}: [space] must include one of {', '.join(MAPPABLE)}")
     own_cluster = None
-    client = _connect(scheduler) if scheduler else Client(own_cluster := _local_cluster(workers))
+    own_client = client is None
+    if client is None:
+        client = (
+            _connect(scheduler) if scheduler else Client(own_cluster := _local_cluster(workers))
+        )
     try:
         out.mkdir(parents=True, exist_ok=True)
         write_toml(plan.stored, out / "tune.toml")
@@ -241,7 +246,8 @@ def run_environments(
         files += _report(plan, out, tuned, coefs, features, targets, held)
         return files
     finally:
-        client.close()
+        if own_client:
+            client.close()
         if own_cluster is not None:
             own_cluster.close()
 

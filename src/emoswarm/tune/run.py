@@ -85,6 +85,7 @@ class TuneResult:
     told: int = 0
     resumed: bool = False
     retried: int = 0
+    optuna_s: float = 0.0  # time spent asking and telling (Optuna and its storage)
     trials: pd.DataFrame | None = None
     files: list[Path] = field(default_factory=list)
 
@@ -96,22 +97,21 @@ def default_storage(out: Path) -> str:
     return f"sqlite:///{(Path(out) / STUDY_DB).resolve()}"
 
 
-def open_storage(url: str) -> Any:
+def open_storage(url: str, heartbeat: bool = True) -> Any:
+    """An Optuna RDB storage; with ``heartbeat`` its running trials send heartbeats."""
     import optuna
     from optuna.storages import RDBStorage
 
     # Heartbeats and their retry callback are marked experimental by Optuna; we rely on them.
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
-    kwargs: dict[str, Any] = {"heartbeat_stale_trial_callback": _retry()}
+    kwargs: dict[str, Any] = {}
+    if heartbeat:
+        kwargs |= {"heartbeat_interval": HEARTBEAT, "grace_period": GRACE}
+        kwargs["heartbeat_stale_trial_callback"] = _retry()
     if url.startswith("sqlite"):
         kwargs["engine_kwargs"] = {"connect_args": {"timeout": 60}}
     try:
-        return RDBStorage(
-            url,
-            heartbeat_interval=HEARTBEAT,
-            grace_period=GRACE,
-            **kwargs,
-        )
+        return RDBStorage(url, **kwargs)
     except (ImportError, ValueError, optuna.exceptions.OptunaError) as exc:
         raise ConfigError(f"--storage {url}: cannot open ({exc})") from None
     except Exception as exc:  # SQLAlchemy's errors (bad URL, no server) have no common base here
@@ -246,9 +246,8 @@ def trials_table(study: Any, plan: TunePlan) -> pd.DataFrame:
             plan.objectives, t.values or [None] * len(plan.objectives), strict=True
         ):
             row[f"objective:{name}"] = v
-        for k, v in t.user_attrs.items():
-            if isinstance(v, int | float) and not isinstance(v, bool):
-                row[k] = float(v)
+        for k, v in t.user_attrs.get("metrics", {}).items():
+            row[k] = float(v)
         row["duration_s"] = t.duration.total_seconds() if t.duration is not None else None
         row["started"] = t.datetime_start
         row["completed"] = t.datetime_complete
@@ -347,7 +346,8 @@ def run_tune(
         if force and not resumed:
             _clear(out)
         if own_storage:
-            store = open_storage(default_storage(out))
+            # The folder's lock makes this client the storage's only user: no heartbeats needed.
+            store = open_storage(default_storage(out), heartbeat=False)
         study = open_study(plan, store, force=force)
         write_toml(plan.stored, out / TUNE_FILE)
         result = TuneResult(out, study, resumed=resumed)
@@ -358,7 +358,9 @@ def run_tune(
             own_cluster = _local_cluster(workers)
             client = Client(own_cluster)
             own_client = True
-        result.told = _loop(plan, study, store, client, total, progress, echo, plan.spec.timeout)
+        result.told, result.optuna_s = _loop(
+            plan, study, store, client, total, progress, echo, plan.spec.timeout
+        )
         result.trials = trials_table(study, plan)
         write_table(result.trials, out / TRIALS_FILE)
         result.files.append(out / TRIALS_FILE)
@@ -388,7 +390,8 @@ def _loop(
     progress: bool,
     echo: Callable[[str], None],
     timeout: float | None,
-) -> int:
+    exclusive: bool = False,
+) -> tuple[int, float]:
     from distributed import wait
     from optuna.trial import TrialState
     from tqdm.auto import tqdm
@@ -401,6 +404,11 @@ def _loop(
     start = time.monotonic()
     stop = False
     told = 0
+    overhead = 0.0  # seconds spent in Optuna (ask, tell, storage), for the benchmark
+    counted = len(_counted(study))
+    best: float | None = None
+    single = len(plan.objectives) == 1
+    maximize = plan.directions[0] == "maximize"
 
     def complete() -> int:
         return len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
@@ -411,10 +419,16 @@ def _loop(
         bar.set_postfix_str(f"best {_best_text(study, plan)}")
         while True:
             while not stop and len(inflight) < spec.parallel:
-                if len(_counted(study)) >= total:
+                # With the folder's own storage this client is alone: count locally, which
+                # spares two reads of every trial per ask; a shared storage is asked each time.
+                if (counted if exclusive else len(_counted(study))) >= total:
                     break
+                o0 = time.perf_counter()
                 trial = study.ask(dists)
-                earlier = [t for t in _counted(study) if t.number < trial.number]
+                counted += 1
+                earlier = (
+                    [] if exclusive else [t for t in _counted(study) if t.number < trial.number]
+                )
                 if len(earlier) >= total:  # another client took the last places
                     trial.set_user_attr("reason", "budget reached by another client")
                     study.tell(trial, state=TrialState.FAIL)
@@ -423,6 +437,7 @@ def _loop(
                 trial.set_user_attr("client", me)
                 if beat:
                     store.record_heartbeat(trial._trial_id)
+                overhead += time.perf_counter() - o0
                 cells = plan.cells(trial_values(plan, trial.params))
                 futures = [
                     client.submit(
@@ -455,14 +470,20 @@ def _loop(
             for f in futures:
                 f.release()
             values = metrics([m for m, _ in plan.metrics], tables, [c for c, _ in cells])
-            for key, v in values.items():
-                trial.set_user_attr(key, v)
-            trial.set_user_attr("simulate_s", time.monotonic() - t0)
+            o0 = time.perf_counter()
+            trial.set_user_attr("metrics", values | {"simulate_s": time.monotonic() - t0})
             study.tell(trial, [values[name] for name, _ in plan.objectives])
+            overhead += time.perf_counter() - o0
             told += 1
             bar.update(1)
-            bar.set_postfix_str(f"best {_best_text(study, plan)}")
+            if single:
+                v = values[plan.objectives[0][0]]
+                if best is None or (v > best if maximize else v < best):
+                    best = v
+                    bar.set_postfix_str(f"best {best:.4g} (trial {trial.number})")
+            else:
+                bar.set_postfix_str(f"told {told} this call")
             if timeout is not None and time.monotonic() - start > timeout and not stop:
                 echo(f"wall-time budget of {timeout:g} s reached: finishing the trials in flight")
                 stop = True
-    return told
+    return told, overhead
