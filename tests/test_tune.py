@@ -228,6 +228,14 @@ def test_outputs_and_resume_to_more_trials(tuned, client):
     html = (out / "report.html").read_text()
     assert "data:image/png;base64" in html and "Held-out verdicts" in html
     assert "optimistic" in (out / "report.md").read_text()
+    from emoswarm.tune.heldout import verdicts
+
+    v = verdicts(pd.read_parquet(out / "heldout.parquet"), {"paper-a": 0.05})
+    for r in v.to_dict("records"):
+        lo, hi = r["reach_50_ci"]
+        assert 0 <= lo <= r["reach_50"] <= hi <= r["runs"]
+        lo, hi = r["removed_pct_ci"]
+        assert lo <= r["removed_pct_mean"] <= hi
     assert result.told == plan.spec.trials
     again = run_tune(plan, out, trials=8, client=client, progress=False, heldout=False)
     assert again.resumed and again.told == 2

@@ -174,7 +174,7 @@ def verdicts(table: pd.DataFrame, power: dict[str, float]) -> pd.DataFrame:
                 "removed_pct_mean": pct.mean(),
                 "removed_pct_ci": bootstrap_ci(pct),
                 "reach_50": k,
-                "reach_50_ci": tuple(len(g) * x for x in count_ci(k, len(g))),
+                "reach_50_ci": count_ci(k, len(g)),  # a count of runs, Wilson
                 "invite_energy_mean": energy.mean(),
                 "invite_energy_ci": bootstrap_ci(energy),
                 "nu_median": float(np.median(g["nu"].to_numpy(np.float64))),
