@@ -64,7 +64,12 @@ def candidates(study: Any, plan: TunePlan) -> list[tuple[str, Any]]:
         return []
     if len(plan.objectives) == 1:
         return [("best", study.best_trial)]
-    front = sorted(study.best_trials, key=lambda t: t.number)
+    front, seen = [], set()
+    for t in sorted(study.best_trials, key=lambda t: t.number):
+        key = tuple(sorted(t.params.items()))
+        if key not in seen:  # NSGA-II may ask the same point twice: judge it once
+            seen.add(key)
+            front.append(t)
     return [(f"pareto-{i:02d}", t) for i, t in enumerate(front)]
 
 
