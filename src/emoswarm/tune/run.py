@@ -105,17 +105,35 @@ def open_storage(url: str, heartbeat: bool = True) -> Any:
     # Heartbeats and their retry callback are marked experimental by Optuna; we rely on them.
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
     kwargs: dict[str, Any] = {}
+    if url.startswith("sqlite:///") and len(url) > len("sqlite:///"):
+        kwargs["engine_kwargs"] = {"creator": _sqlite_creator(url[len("sqlite:///") :])}
     if heartbeat:
         kwargs |= {"heartbeat_interval": HEARTBEAT, "grace_period": GRACE}
         kwargs["heartbeat_stale_trial_callback"] = _retry()
-    if url.startswith("sqlite"):
-        kwargs["engine_kwargs"] = {"connect_args": {"timeout": 60}}
     try:
         return RDBStorage(url, **kwargs)
     except (ImportError, ValueError, optuna.exceptions.OptunaError) as exc:
         raise ConfigError(f"--storage {url}: cannot open ({exc})") from None
     except Exception as exc:  # SQLAlchemy's errors (bad URL, no server) have no common base here
         raise ConfigError(f"--storage {url}: cannot open ({type(exc).__name__}: {exc})") from None
+
+
+def _sqlite_creator(path: str) -> Callable[[], Any]:
+    """SQLite connections in WAL mode with ``synchronous = NORMAL``.
+
+    Every commit of a trial otherwise waits for an fsync, which made Optuna's ask and tell
+    cost more than a trial's simulations. WAL with NORMAL still survives a killed process
+    (SIGKILL loses no committed trial); only a power loss may drop the last commits.
+    """
+    import sqlite3
+
+    def connect() -> Any:
+        conn = sqlite3.connect(path, timeout=60, check_same_thread=False)
+        conn.execute("pragma journal_mode = wal")
+        conn.execute("pragma synchronous = normal")
+        return conn
+
+    return connect
 
 
 def _retry() -> Any:
