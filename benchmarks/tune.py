@@ -55,6 +55,7 @@ def _one(plan, client) -> dict:
         "trials_per_min": 60 * res.told / wall,
         "optuna_s_per_trial": res.optuna_s / res.told,
         "optuna_share": res.optuna_s / wall,
+        "optuna_cpu_s_per_trial": res.optuna_cpu_s / res.told,
     }
 
 
@@ -69,7 +70,15 @@ def bench_tune(quick: bool = False) -> dict:
     trials, runs, steps = (6, 10, 300) if quick else (30, 50, 1500)
     plan = plan_tune(tomllib.loads(TUNE.format(trials=trials, runs=runs, steps=steps)))
     simulate("paper-a", "hl", runs=2, steps=50, threads=1)  # compile here
-    out = {"runs_per_trial": runs, "steps": steps}
+    from emoswarm.tune.run import evaluate
+
+    point = {p.key: p.corners()[0] for p in plan.params} | {"heuristic.hunger_threshold": 50.0}
+    cpu = []
+    for _ in range(3):  # a trial's simulation CPU time, in this process, one thread
+        c0 = time.process_time()
+        evaluate(plan, point)
+        cpu.append(time.process_time() - c0)
+    out = {"runs_per_trial": runs, "steps": steps, "trial_cpu_s": sorted(cpu)[1]}
     with Client(processes=False, n_workers=1, threads_per_worker=1, dashboard_address=":0") as c:
         out["in_process"] = _one(plan, c)
     with (
@@ -93,16 +102,20 @@ def tune_section(res: dict) -> str:
         "",
         f"{res['runs_per_trial']} runs per trial on paper-a ({res['steps']} steps), TPE, two "
         "trials in flight, SQLite storage. Optuna's share: time in ask/tell and storage over "
-        "the wall time (goal under 5 %).",
+        "the wall time (goal under 5 %); CPU share: the client thread's CPU time in Optuna over "
+        f"that plus a trial's simulation CPU time ({res['trial_cpu_s']:.2f} s, one thread).",
         "",
-        "| set-up | trials | trials per minute | Optuna ms per trial | Optuna share |",
-        "|---|---|---|---|---|",
+        "| set-up | trials | trials per minute | Optuna ms per trial (wall) | Optuna share "
+        "(wall) | Optuna CPU ms per trial | Optuna CPU share |",
+        "|---|---|---|---|---|---|---|",
     ]
     for key, label in (("in_process", "in-process"), ("cluster_2_workers", "LocalCluster, 2")):
         r = res[key]
+        cpu = r["optuna_cpu_s_per_trial"]
         lines.append(
             f"| {label} | {r['trials']} | {r['trials_per_min']:.0f} | "
-            f"{1000 * r['optuna_s_per_trial']:.1f} | {100 * r['optuna_share']:.1f} % |"
+            f"{1000 * r['optuna_s_per_trial']:.1f} | {100 * r['optuna_share']:.1f} % | "
+            f"{1000 * cpu:.1f} | {100 * cpu / (cpu + res['trial_cpu_s']):.1f} % |"
         )
     return "\n".join(lines) + "\n"
 

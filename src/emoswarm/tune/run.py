@@ -86,6 +86,7 @@ class TuneResult:
     resumed: bool = False
     retried: int = 0
     optuna_s: float = 0.0  # time spent asking and telling (Optuna and its storage)
+    optuna_cpu_s: float = 0.0  # the same, CPU time of the client's thread
     trials: pd.DataFrame | None = None
     files: list[Path] = field(default_factory=list)
 
@@ -376,7 +377,7 @@ def run_tune(
             own_cluster = _local_cluster(workers)
             client = Client(own_cluster)
             own_client = True
-        result.told, result.optuna_s = _loop(
+        result.told, result.optuna_s, result.optuna_cpu_s = _loop(
             plan, study, store, client, total, progress, echo, plan.spec.timeout
         )
         result.trials = trials_table(study, plan)
@@ -409,7 +410,7 @@ def _loop(
     echo: Callable[[str], None],
     timeout: float | None,
     exclusive: bool = False,
-) -> tuple[int, float]:
+) -> tuple[int, float, float]:
     from distributed import wait
     from optuna.trial import TrialState
     from tqdm.auto import tqdm
@@ -423,6 +424,7 @@ def _loop(
     stop = False
     told = 0
     overhead = 0.0  # seconds spent in Optuna (ask, tell, storage), for the benchmark
+    overhead_cpu = 0.0  # the same as CPU time of this thread
     counted = len(_counted(study))
     best: float | None = None
     single = len(plan.objectives) == 1
@@ -441,7 +443,7 @@ def _loop(
                 # spares two reads of every trial per ask; a shared storage is asked each time.
                 if (counted if exclusive else len(_counted(study))) >= total:
                     break
-                o0 = time.perf_counter()
+                o0, c0 = time.perf_counter(), time.thread_time()
                 trial = study.ask(dists)
                 counted += 1
                 earlier = (
@@ -456,6 +458,7 @@ def _loop(
                 if beat:
                     store.record_heartbeat(trial._trial_id)
                 overhead += time.perf_counter() - o0
+                overhead_cpu += time.thread_time() - c0
                 cells = plan.cells(trial_values(plan, trial.params))
                 futures = [
                     client.submit(
@@ -488,10 +491,11 @@ def _loop(
             for f in futures:
                 f.release()
             values = metrics([m for m, _ in plan.metrics], tables, [c for c, _ in cells])
-            o0 = time.perf_counter()
+            o0, c0 = time.perf_counter(), time.thread_time()
             trial.set_user_attr("metrics", values | {"simulate_s": time.monotonic() - t0})
             study.tell(trial, [values[name] for name, _ in plan.objectives])
             overhead += time.perf_counter() - o0
+            overhead_cpu += time.thread_time() - c0
             told += 1
             bar.update(1)
             if single:
@@ -504,4 +508,4 @@ def _loop(
             if timeout is not None and time.monotonic() - start > timeout and not stop:
                 echo(f"wall-time budget of {timeout:g} s reached: finishing the trials in flight")
                 stop = True
-    return told, overhead
+    return told, overhead, overhead_cpu
