@@ -178,9 +178,11 @@ def test_client_sigkilled_mid_search_resumes(cluster, tmp_path):
     assert len(complete) == 14
     failed = [t for t in study.trials if t.state.name == "FAIL"]
     assert {t.number for t in failed} == {t.number for t in running}
-    for t in failed:  # each stale trial's parameters were run again
+    for t in failed:  # each stale trial was run again, with its parameters
         retry = [c for c in complete if c.system_attrs.get("failed_trial") == t.number]
-        assert len(retry) == 1 and retry[0].params == t.params
+        assert len(retry) == 1
+        if t.params:  # a kill inside ask() can leave a trial without its parameters yet
+            assert retry[0].params == t.params
     if running:
         assert "left running by a stopped client" in log.read_text()
 

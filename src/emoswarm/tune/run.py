@@ -111,12 +111,21 @@ def open_storage(url: str, heartbeat: bool = True) -> Any:
     if heartbeat:
         kwargs |= {"heartbeat_interval": HEARTBEAT, "grace_period": GRACE}
         kwargs["heartbeat_stale_trial_callback"] = _retry()
-    try:
-        return RDBStorage(url, **kwargs)
-    except (ImportError, ValueError, optuna.exceptions.OptunaError) as exc:
-        raise ConfigError(f"--storage {url}: cannot open ({exc})") from None
-    except Exception as exc:  # SQLAlchemy's errors (bad URL, no server) have no common base here
-        raise ConfigError(f"--storage {url}: cannot open ({type(exc).__name__}: {exc})") from None
+    for attempt in range(5):
+        try:
+            return RDBStorage(url, **kwargs)
+        except (ImportError, ValueError, optuna.exceptions.OptunaError) as exc:
+            raise ConfigError(f"--storage {url}: cannot open ({exc})") from None
+        except Exception as exc:  # SQLAlchemy's errors (bad URL, no server): no common base
+            # Two clients opening a new database at once race to create Optuna's tables;
+            # the loser finds them made a moment later.
+            if "already exists" in str(exc) and attempt < 4:
+                time.sleep(0.5 * (attempt + 1))
+                continue
+            raise ConfigError(
+                f"--storage {url}: cannot open ({type(exc).__name__}: {exc})"
+            ) from None
+    raise AssertionError("unreachable")
 
 
 def _sqlite_creator(path: str) -> Callable[[], Any]:
