@@ -293,3 +293,11 @@ def test_best_toml_round_trips_through_emoswarm_run(tuned, tmp_path):
     assert table.removed_pct.mean() == best.value
     data = tomllib.loads((out / "best.toml").read_text())
     assert data["hunger_threshold"] == best.params["heuristic.hunger_threshold"]
+
+
+@pytest.mark.parametrize(
+    "path", sorted(Path(__file__).parents[1].glob("examples/tune-*.toml")), ids=lambda p: p.name
+)
+def test_shipped_tune_examples_validate(path):
+    plan = load_tune(path)
+    assert plan.spec.heldout_runs >= 500 and plan.params
