@@ -9,6 +9,7 @@ MODEL.md) is a named option here, never a constant in the kernel.
 
 from __future__ import annotations
 
+import math
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -43,6 +44,29 @@ class RobotsConfig(_Section):
     step_length: float = Field(0.5, gt=0, description="length l of one step [length/step]")
     capacity: float = Field(100.0, gt=0, description="container capacity [prey units]")
     graze_rate: float = Field(1.0, gt=0, description="grazing rate R_G [prey units/step]")
+    # --- robots with bodies (MODEL.md, "Robots with bodies"); all off by default ---
+    radius: float = Field(
+        0.0,
+        ge=0,
+        allow_inf_nan=False,
+        description="body radius [length units]; 0 = points (the paper). Bodies never overlap "
+        "(by more than 1e-6 of a diameter); grazing and shut-down robots stay as obstacles",
+    )
+    max_turn: float = Field(
+        math.pi,
+        gt=0,
+        le=math.pi,
+        allow_inf_nan=False,
+        description="largest heading change per step [rad] in (0, pi]; pi = any heading "
+        "(the paper's random walk); less makes a correlated walk and turn-limited steering",
+    )
+    avoidance_range: float = Field(
+        0.0,
+        ge=0,
+        allow_inf_nan=False,
+        description="a searching robot that senses another body within this gap [length "
+        "units] ahead turns away (proximity sensors); 0 = off",
+    )
 
 
 class ReleaseConfig(_Section):
@@ -130,6 +154,44 @@ class LonelinessConfig(_Section):
     )
 
 
+# --- robots with bodies: sensing, radio and physics (MODEL.md, "Robots with bodies") ---
+
+
+class SensingConfig(_Section):
+    detect_probability: float = Field(
+        1.0,
+        ge=0,
+        le=1,
+        allow_inf_nan=False,
+        description="chance per step that a searching robot on a patch with prey notices it",
+    )
+
+
+class RadioConfig(_Section):
+    loss_probability: float = Field(
+        0.0,
+        ge=0,
+        le=1,
+        allow_inf_nan=False,
+        description="chance that an invite is lost for one listener in one step",
+    )
+    range_noise: float = Field(
+        0.0,
+        ge=0,
+        allow_inf_nan=False,
+        description="standard deviation [length units] of the distance a listener measures to "
+        "an inviter (normal, cut at 4 sd); decides range and the nearest inviter",
+    )
+
+
+class PhysicsConfig(_Section):
+    engine: Literal["kernel", "chipmunk"] = Field(
+        "kernel",
+        description="'kernel' (the Numba engine) or 'chipmunk' (pymunk bodies and contacts; "
+        "slower, the independent check of the body model)",
+    )
+
+
 class Config(_Section):
     """One scenario: the whole model's parameters. Immutable; derive changed copies."""
 
@@ -145,6 +207,10 @@ class Config(_Section):
     graze: GrazeConfig = Field(default_factory=GrazeConfig)
     hunger: HungerConfig = Field(default_factory=HungerConfig)
     loneliness: LonelinessConfig = Field(default_factory=LonelinessConfig)
+    # Robots with bodies (off by default): robots.radius/max_turn/avoidance_range and these.
+    sensing: SensingConfig = Field(default_factory=SensingConfig)
+    radio: RadioConfig = Field(default_factory=RadioConfig)
+    physics: PhysicsConfig = Field(default_factory=PhysicsConfig)
 
     @model_validator(mode="after")
     def _patches_fit(self) -> Config:
@@ -154,6 +220,20 @@ class Config(_Section):
                 f"{self.field.size} (needs 2 * radius <= size, or prey.inside = false)"
             )
         return self
+
+    @property
+    def bodies_on(self) -> bool:
+        """Any option of the body model is set (else the paper's point model runs unchanged)."""
+        r, s, q = self.robots, self.sensing, self.radio
+        return (
+            r.radius > 0
+            or r.max_turn < math.pi
+            or r.avoidance_range > 0
+            or s.detect_probability < 1
+            or q.loss_probability > 0
+            or q.range_noise > 0
+            or self.physics.engine != "kernel"
+        )
 
     @property
     def prey_total(self) -> float:

@@ -75,6 +75,7 @@ def save_record(record: Record, path: Path, meta: dict[str, Any]) -> None:
         **meta,
         "run": record.run,
         "prey_radius": record.prey_radius,
+        "body_radius": record.body_radius,
         "behaviours": list(BEHAVIOURS),
     }
 
@@ -90,4 +91,13 @@ def load_record(path: Path) -> tuple[Record, dict[str, Any]]:
     with np.load(path) as data:
         meta = json.loads(str(data["meta"]))
         arrays = {k: data[k] for k in data.files if k != "meta"}
-    return Record(run=int(meta["run"]), prey_radius=float(meta["prey_radius"]), **arrays), meta
+    radius = float(meta.get("body_radius", 0.0))
+    return (
+        Record(
+            run=int(meta["run"]),
+            prey_radius=float(meta["prey_radius"]),
+            body_radius=radius,
+            **arrays,
+        ),
+        meta,
+    )

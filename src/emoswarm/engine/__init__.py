@@ -130,9 +130,13 @@ class Record:
     prey_x: np.ndarray
     prey_y: np.ndarray
     prey_radius: float
+    # Robots with bodies (engine/bodies.py): heading float64[steps+1, robots] and body radius.
+    heading: np.ndarray | None = None
+    body_radius: float = 0.0
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return {
+        extra = {} if self.heading is None else {"heading": np.asarray(self.heading)}
+        return extra | {
             k: np.asarray(getattr(self, k))
             for k in (
                 "x",
@@ -193,6 +197,12 @@ def run_batch(
         raise ConfigError(f"seed = {seed}: must be an integer in [0, 2**63)")
     idx = as_runs(runs)
     p = make_params(config, heuristic)
+    # --- robots with bodies (engine/bodies.py, engine/chipmunk.py): any option on ---
+    if config.bodies_on:
+        from emoswarm.engine import bodies
+
+        return bodies.run_batch(config, p, idx, seed, record, threads)
+    # --- end of robots with bodies ---
     curves = np.zeros((idx.size, p.steps))
     previous = numba.get_num_threads()
     if threads is not None:

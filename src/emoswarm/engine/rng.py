@@ -29,6 +29,14 @@ STREAM_SCATTER_A = 3
 STREAM_PREY_X = 4
 STREAM_PREY_Y = 5
 STREAM_PREY_KIND = 6
+# Streams of the body model (engine/bodies.py), apart from the point model's so that its draws
+# are untouched: the point model's runs stay what they were with every body option off.
+STREAM_TURN = 16  # correlated walk: heading change
+STREAM_HEADING_INIT = 17  # heading at release
+STREAM_DETECT = 18  # does a robot on a patch notice the prey
+STREAM_RADIO_LOSS = 19  # per (listener, inviter): is the invite lost
+STREAM_RANGE_NOISE_A = 20  # per (listener, inviter): the measured distance's noise (two draws)
+STREAM_RANGE_NOISE_B = 21
 
 #: Step counters used for draws made before the first step (initial state).
 INIT_STEP = np.uint64(1) << np.uint64(40)

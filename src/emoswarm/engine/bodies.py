@@ -1,0 +1,1037 @@
+"""Robots with bodies: collisions, turn-limited drive, noisy sensing and a lossy radio.
+
+The paper's robots are points that turn any angle each step, always see prey and always hear
+every invite within range; its closing section names "a more detailed robot model where
+collision avoidance and robot dynamics are taken into account" as the next step. This module
+owns that model, as options of the same engine (MODEL.md, "Robots with bodies"):
+
+- ``robots.radius``: discs that never overlap by more than :data:`OVERLAP_TOLERANCE` of a
+  diameter. A searching robot sweeps its step against every body near it (cell lists) and
+  stops at the first contact, then slides along that body with what is left of its step
+  (kinematic robots: they never push one another). Grazing and shut-down robots do not move:
+  they stay where they stopped, as obstacles. A patch holds only as many grazers as fit on it;
+  the others queue around it, bumping and sliding, until one of them reaches the disc.
+- ``robots.max_turn``: the heading changes by at most this much per step; random search is a
+  correlated walk (uniform turn in [-max_turn, max_turn]); directed search turns toward its
+  target by at most max_turn, turning on the spot while the target is further round than that.
+- ``robots.avoidance_range``: a searching robot that senses a body ahead (within 90 degrees of
+  its heading) with a gap below this turns away from it (by max_turn, at most 90 degrees)
+  instead of its random turn. Recruits in their final approach (target within the range plus
+  a diameter and a step) do not avoid: they dock.
+- ``sensing.detect_probability``: a searching robot on a patch with prey notices it with this
+  chance per step.
+- ``radio.loss_probability``: each invite is lost for each listener in each step with this
+  chance; ``radio.range_noise``: each listener measures each inviter's distance with normal
+  noise (cut at :data:`NOISE_CUT` sd); the measured distance decides range and the nearest, and
+  the recruit heads for the point at that distance along the true bearing.
+
+At release the robots of one point are packed on a hexagonal lattice (spacing one diameter
+plus :data:`PACK_GAP`), taking the lattice points nearest the release point: a packed disc. With
+``release.scatter`` they are placed uniformly in the scatter disc, redrawn until they do not
+overlap. :func:`check_bodies` refuses what cannot be placed.
+
+All extra draws come from the counter-based stream under new stream ids (``rng.STREAM_TURN``
+...), so the point model's draws are untouched. With every option at its default the engine
+runs the point kernel itself (``engine.run_batch``); with radius 0, max_turn pi and no noise
+this module's step equals the point kernel's exactly (tests/test_bodies.py checks both).
+
+A step here is the kernel's step with stages 1 and 2 replaced: :func:`plan` (listen, choose
+heading and displacement), :func:`resolve` (move without overlap; ``engine/chipmunk.py`` does
+this part with pymunk instead), :func:`detect` (with the detect probability); grazing,
+emotions and invites are the kernel's own stages.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit, prange, uint64
+
+from emoswarm.config import Config, ConfigError
+from emoswarm.engine import kernel
+from emoswarm.engine.grid import cell_of
+from emoswarm.engine.kernel import (
+    DIRECTED_SEARCH,
+    GRAZING,
+    RANDOM_SEARCH,
+    T_FULL,
+    T_GRAZE_STEPS,
+    T_INVITE_STEPS,
+    T_INVITERS,
+    T_REMOVED,
+    TWO_PI,
+    Params,
+)
+from emoswarm.engine.rng import (
+    INIT_STEP,
+    STREAM_DETECT,
+    STREAM_HEADING,
+    STREAM_HEADING_INIT,
+    STREAM_RADIO_LOSS,
+    STREAM_RANGE_NOISE_A,
+    STREAM_RANGE_NOISE_B,
+    STREAM_SCATTER_A,
+    STREAM_SCATTER_R,
+    STREAM_TURN,
+    _C_ROBOT,
+    _GOLDEN,
+    draw,
+    mix64,
+    run_key,
+    step_key,
+    uniform,
+)
+
+#: Bodies never overlap by more than this share of a diameter (rounding; tests check it).
+OVERLAP_TOLERANCE = 1e-6
+#: Sweeps stop at a centre distance of one diameter times (1 + CONTACT_MARGIN).
+CONTACT_MARGIN = 1e-9
+#: Relative gap between neighbours of the packed release disc.
+PACK_GAP = 1e-6
+#: Range noise is normal, cut at this many standard deviations (so the grid finds every
+#: inviter a listener could hear: the inviters' cells are range + NOISE_CUT * sd wide).
+NOISE_CUT = 4.0
+#: With release.scatter, bodies are redrawn at most this many times each.
+MAX_SCATTER_ATTEMPTS = 10_000
+#: Scattered bodies may cover at most this share of the scatter disc (rejection sampling).
+MAX_SCATTER_COVER = 0.35
+_TO_UNIT = 1.0 / 9007199254740992.0
+
+
+class BodyParams(NamedTuple):
+    """The body model's parameters, as its stages read them (beside the kernel's Params)."""
+
+    radius: float
+    contact: float  # centre distance at which a sweep stops: 2 r (1 + CONTACT_MARGIN)
+    max_turn: float
+    turn_free: bool  # max_turn >= pi: any heading, the paper's walk
+    avoidance_range: float
+    detect_probability: float
+    loss_probability: float
+    range_noise: float
+    offset_x: np.ndarray  # float64[largest group]: packed-disc offset of a group's k-th robot
+    offset_y: np.ndarray
+    grid_on: bool  # bodies or avoidance: the robots are binned every step
+    reach: float  # the body grid's cell edge is at least this
+    cells: int  # at most this many cells per axis in the body grid
+
+
+# --------------------------------------------------------------------------- set-up (Python)
+
+
+def group_sizes(robots: int, points: int) -> np.ndarray:
+    """Robots per release point: robot i goes to point (i * points) // robots (kernel.release)."""
+    which = (np.arange(robots, dtype=np.int64) * points) // robots
+    return np.bincount(which, minlength=points)
+
+
+def packed_disc(count: int, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Offsets of ``count`` discs packed on a hexagonal lattice around a point, nearest first.
+
+    The lattice spacing is one diameter plus PACK_GAP; ties in distance go by angle, so the
+    disc grows ring by ring in a fixed order.
+    """
+    if count <= 0:
+        return np.zeros(0), np.zeros(0)
+    s = 2.0 * radius * (1.0 + PACK_GAP)
+    k = math.isqrt(count) + 2
+    i, j = np.meshgrid(np.arange(-k, k + 1), np.arange(-k, k + 1), indexing="ij")
+    ox = (s * (i + 0.5 * j)).ravel()
+    oy = (s * (math.sqrt(3.0) / 2.0) * j).ravel()
+    dist = np.hypot(ox, oy)
+    ang = np.mod(np.arctan2(oy, ox), TWO_PI)
+    order = np.lexsort((ang, np.round(dist / max(s, 1e-300), 6)))[:count]
+    return np.ascontiguousarray(ox[order]), np.ascontiguousarray(oy[order])
+
+
+def release_reach(config: Config) -> float:
+    """How far from its release point the furthest body's edge starts."""
+    r = float(config.robots.radius)
+    if config.release.scatter > 0:
+        return float(config.release.scatter) + r
+    n_max = int(group_sizes(config.robots.count, len(config.release.points)).max())
+    ox, oy = packed_disc(n_max, r)
+    return float(np.hypot(ox, oy).max()) + r if n_max else r
+
+
+def check_bodies(config: Config) -> None:
+    """Refuse a body model that cannot be placed at release, naming the keys and the reason."""
+    if not config.bodies_on:
+        return
+    r = float(config.robots.radius)
+    size = float(config.field.size)
+    if 2.0 * r > size:
+        raise ConfigError(
+            f"key 'robots.radius' = {r}: a body of diameter {2 * r} does not fit in "
+            f"field.size = {size} (needs 2 * radius <= size)"
+        )
+    if r == 0.0:
+        return
+    sizes = group_sizes(config.robots.count, len(config.release.points))
+    scatter = float(config.release.scatter)
+    if scatter > 0:
+        cover = float(sizes.max()) * r * r / (scatter * scatter)
+        if cover > MAX_SCATTER_COVER:
+            raise ConfigError(
+                f"key 'robots.radius' = {r}: {int(sizes.max())} bodies cover {cover:.0%} of "
+                f"a release disc of release.scatter = {scatter}; at most "
+                f"{MAX_SCATTER_COVER:.0%} can be placed at random (a larger scatter, a smaller "
+                "radius, or scatter = 0 for a packed disc)"
+            )
+    reach = release_reach(config)
+    if reach > size:
+        raise ConfigError(
+            f"key 'robots.radius' = {r}: {int(sizes.max())} bodies packed around a release "
+            f"point reach {reach:.3g} from it, more than field.size = {size} (fewer robots per "
+            "point, more release.points, or a smaller radius)"
+        )
+    pts = np.asarray(config.release.points, dtype=np.float64).reshape(-1, 2)
+    for a in range(len(pts)):
+        for b in range(a + 1, len(pts)):
+            if sizes[a] == 0 or sizes[b] == 0:
+                continue
+            gap = float(np.hypot(*(pts[a] - pts[b])))
+            if gap < 2.0 * reach:
+                raise ConfigError(
+                    f"key 'release.points' = {config.release.points}: points {a} and {b} are "
+                    f"{gap:.3g} apart, but the bodies released at each reach {reach:.3g} from "
+                    f"it (robots.radius = {r}): their release discs would overlap"
+                )
+
+
+def make_body_params(config: Config, p: Params) -> tuple[Params, BodyParams]:
+    """The body model's parameters, and the kernel's with the inviters' grid widened for noise."""
+    check_bodies(config)
+    r = float(config.robots.radius)
+    noise = float(config.radio.range_noise)
+    if noise > 0:
+        from emoswarm.engine.grid import cells_per_axis
+
+        p = p._replace(
+            invite_cells=cells_per_axis(
+                p.field_size,
+                float(config.invite.range) + NOISE_CUT * noise,
+                min(2048, math.isqrt(p.robots) + 1),
+            )
+        )
+    n_max = int(group_sizes(p.robots, p.release_x.shape[0]).max())
+    ox, oy = packed_disc(n_max, r) if r > 0 else (np.zeros(n_max), np.zeros(n_max))
+    avoid = float(config.robots.avoidance_range)
+    l = float(config.robots.step_length)
+    reach = max(2.0 * r + 2.0 * l if r > 0 else 0.0, 2.0 * r + avoid if avoid > 0 else 0.0)
+    bp = BodyParams(
+        radius=r,
+        contact=2.0 * r * (1.0 + CONTACT_MARGIN),
+        max_turn=float(config.robots.max_turn),
+        turn_free=float(config.robots.max_turn) >= math.pi,
+        avoidance_range=avoid,
+        detect_probability=float(config.sensing.detect_probability),
+        loss_probability=float(config.radio.loss_probability),
+        range_noise=noise,
+        offset_x=ox,
+        offset_y=oy,
+        grid_on=r > 0 or avoid > 0,
+        reach=reach * (1.0 + 1e-9) + 1e-12,
+        cells=min(2048, math.isqrt(p.robots) + 1),
+    )
+    return p, bp
+
+
+# --------------------------------------------------------------------------- random draws
+
+
+@njit(inline="always", cache=True)
+def _pair(sk: uint64, i: int, j: int, stream: int) -> float:
+    """A draw in [0, 1) for (listener i, inviter j) from step key sk: one per pair and stream."""
+    h = mix64(mix64(sk ^ (uint64(i) * _C_ROBOT + uint64(stream))) ^ (uint64(j) * _GOLDEN))
+    return float(h >> uint64(11)) * _TO_UNIT
+
+
+@njit(inline="always", cache=True)
+def _wrap(a: float) -> float:
+    """An angle in [-pi, pi)."""
+    return (a + np.pi) % TWO_PI - np.pi
+
+
+# --------------------------------------------------------------------------- release
+
+
+@njit(cache=True)
+def place_bodies(p: Params, bp: BodyParams, x: np.ndarray, y: np.ndarray, key: uint64) -> None:
+    """Bodies at release: a packed disc around each point, or scattered without overlap."""
+    n = p.robots
+    m = p.release_x.shape[0]
+    first = 0
+    for point in range(m):
+        # The robots of this point are first..last-1 (kernel.release's split).
+        last = first
+        while last < n and (last * m) // n == point:
+            last += 1
+        x0 = p.release_x[point]
+        y0 = p.release_y[point]
+        for i in range(first, last):
+            if p.scatter <= 0.0:
+                x[i] = x0 + bp.offset_x[i - first]
+                y[i] = y0 + bp.offset_y[i - first]
+                continue
+            for attempt in range(MAX_SCATTER_ATTEMPTS):
+                # Attempt 0 is the point model's own scatter draw.
+                st = INIT_STEP + uint64(attempt)
+                rad = p.scatter * np.sqrt(uniform(key, st, i, STREAM_SCATTER_R))
+                ang = TWO_PI * uniform(key, st, i, STREAM_SCATTER_A)
+                px = x0 + rad * np.cos(ang)
+                py = y0 + rad * np.sin(ang)
+                ok = True
+                d2 = (2.0 * bp.radius * (1.0 + PACK_GAP)) ** 2
+                for j in range(first, i):  # groups are small; others' discs are apart
+                    if (x[j] - px) ** 2 + (y[j] - py) ** 2 < d2:
+                        ok = False
+                        break
+                if ok:
+                    break
+            x[i] = px
+            y[i] = py
+        first = last
+
+
+@njit(cache=True)
+def initial_heading(heading: np.ndarray, key: uint64) -> None:
+    for i in range(heading.shape[0]):
+        heading[i] = TWO_PI * uniform(key, INIT_STEP, i, STREAM_HEADING_INIT) - np.pi
+
+
+# --------------------------------------------------------------------------- body grid
+
+
+@njit(cache=True)
+def bin_bodies(
+    bp: BodyParams,
+    x: np.ndarray,
+    y: np.ndarray,
+    start: np.ndarray,
+    items: np.ndarray,
+    geo: np.ndarray,
+) -> None:
+    """Every robot into a grid over the robots' bounding box, cells at least bp.reach wide.
+
+    Robots may leave the field, so the grid covers where they are, not the field. geo gets
+    (x0, y0, scale_x, scale_y, nx, ny).
+    """
+    n = x.shape[0]
+    x0 = x.min()
+    y0 = y.min()
+    wx = x.max() - x0
+    wy = y.max() - y0
+    nx = max(1, min(bp.cells, int(math.floor(wx / bp.reach))))
+    ny = max(1, min(bp.cells, int(math.floor(wy / bp.reach))))
+    sx = nx / wx if wx > 0 else 0.0
+    sy = ny / wy if wy > 0 else 0.0
+    geo[0] = x0
+    geo[1] = y0
+    geo[2] = sx
+    geo[3] = sy
+    geo[4] = nx
+    geo[5] = ny
+    cells = nx * ny
+    start[: cells + 1] = 0
+    for i in range(n):
+        c = cell_of(y[i] - y0, sy, ny) * nx + cell_of(x[i] - x0, sx, nx)
+        start[c + 1] += 1
+    for c in range(cells):
+        start[c + 1] += start[c]
+    for i in range(n):
+        c = cell_of(y[i] - y0, sy, ny) * nx + cell_of(x[i] - x0, sx, nx)
+        items[start[c]] = i
+        start[c] += 1
+    for c in range(cells, 0, -1):
+        start[c] = start[c - 1]
+    start[0] = 0
+
+
+# --------------------------------------------------------------------------- stage 1a: plan
+
+
+@njit(cache=True, error_model="numpy")
+def _hear(
+    p: Params,
+    bp: BodyParams,
+    sk: uint64,
+    x: np.ndarray,
+    y: np.ndarray,
+    start: np.ndarray,
+    items: np.ndarray,
+    i: int,
+    out: np.ndarray,
+) -> int:
+    """The nearest inviter heard by robot i (measured distance), -1 if none; out = its estimate.
+
+    Without loss or noise: the kernel's rule (true distance < range, lowest index among
+    equals) and the inviter's own position.
+    """
+    nc = p.invite_cells
+    scale = nc / p.field_size
+    cx = cell_of(x[i], scale, nc)
+    cy = cell_of(y[i], scale, nc)
+    loss = bp.loss_probability
+    sd = bp.range_noise
+    rng = p.invite_range
+    best = -1
+    best_d = rng * rng if sd <= 0.0 else rng
+    best_true = 0.0
+    for gy in range(max(0, cy - 1), min(nc, cy + 2)):
+        for gx in range(max(0, cx - 1), min(nc, cx + 2)):
+            c = gy * nc + gx
+            for q in range(start[c], start[c + 1]):
+                j = items[q]
+                if loss > 0.0 and _pair(sk, i, j, STREAM_RADIO_LOSS) < loss:
+                    continue
+                dx = x[j] - x[i]
+                dy = y[j] - y[i]
+                d2 = dx * dx + dy * dy
+                if sd <= 0.0:
+                    d = d2  # squared, as the kernel compares
+                else:
+                    u1 = _pair(sk, i, j, STREAM_RANGE_NOISE_A)
+                    u2 = _pair(sk, i, j, STREAM_RANGE_NOISE_B)
+                    z = np.sqrt(-2.0 * np.log(1.0 - u1)) * np.cos(TWO_PI * u2)
+                    z = min(NOISE_CUT, max(-NOISE_CUT, z))
+                    d = max(0.0, np.sqrt(d2) + sd * z)
+                if d < best_d or (d == best_d and (best < 0 or j < best)):
+                    best_d = d
+                    best = j
+                    best_true = d2
+    if best >= 0:
+        if sd <= 0.0:
+            out[0] = x[best]
+            out[1] = y[best]
+        else:
+            t = np.sqrt(best_true)
+            f = best_d / t if t > 0.0 else 0.0
+            out[0] = x[i] + f * (x[best] - x[i])
+            out[1] = y[i] + f * (y[best] - y[i])
+    return best
+
+
+@njit(cache=True, error_model="numpy")
+def _avoid_turn(
+    bp: BodyParams,
+    x: np.ndarray,
+    y: np.ndarray,
+    h: float,
+    i: int,
+    start: np.ndarray,
+    items: np.ndarray,
+    geo: np.ndarray,
+) -> float:
+    """The turn away from the nearest body sensed ahead within the avoidance range (0: none)."""
+    x0, y0, sx, sy = geo[0], geo[1], geo[2], geo[3]
+    nx = int(geo[4])
+    ny = int(geo[5])
+    cx = cell_of(x[i] - x0, sx, nx)
+    cy = cell_of(y[i] - y0, sy, ny)
+    hx = np.cos(h)
+    hy = np.sin(h)
+    reach = 2.0 * bp.radius + bp.avoidance_range
+    best_d2 = reach * reach
+    side = 0.0
+    for gy in range(max(0, cy - 1), min(ny, cy + 2)):
+        for gx in range(max(0, cx - 1), min(nx, cx + 2)):
+            c = gy * nx + gx
+            for q in range(start[c], start[c + 1]):
+                j = items[q]
+                if j == i:
+                    continue
+                ex = x[j] - x[i]
+                ey = y[j] - y[i]
+                d2 = ex * ex + ey * ey
+                if d2 < best_d2 and ex * hx + ey * hy > 0.0:
+                    best_d2 = d2
+                    side = hx * ey - hy * ex  # > 0: the body is on the left
+    if best_d2 >= reach * reach:
+        return 0.0
+    turn = min(bp.max_turn, 0.5 * np.pi)
+    return -turn if side > 0.0 else turn
+
+
+@njit(cache=True, error_model="numpy")
+def plan(
+    p: Params,
+    bp: BodyParams,
+    x: np.ndarray,
+    y: np.ndarray,
+    behaviour: np.ndarray,
+    target_x: np.ndarray,
+    target_y: np.ndarray,
+    heading: np.ndarray,
+    move_x: np.ndarray,
+    move_y: np.ndarray,
+    arrive: np.ndarray,
+    heard: bool,
+    invite_start: np.ndarray,
+    invite_items: np.ndarray,
+    body_start: np.ndarray,
+    body_items: np.ndarray,
+    geo: np.ndarray,
+    key: uint64,
+    step: int,
+) -> None:
+    """Stage 1a: listen (loss, noise), then each searching robot's heading and displacement.
+
+    Nothing moves here; :func:`resolve` (or pymunk) moves the robots by move_x, move_y, and
+    puts a robot with ``arrive`` set exactly on its target when nothing blocks it.
+    """
+    l = p.step_length
+    commit = p.commit
+    hk = step_key(key, uint64(step))
+    est = np.empty(2)
+    avoid = bp.avoidance_range > 0.0
+    dock2 = (bp.contact + bp.avoidance_range + l) ** 2
+    for i in range(behaviour.shape[0]):
+        b = behaviour[i]
+        move_x[i] = 0.0
+        move_y[i] = 0.0
+        arrive[i] = False
+        if b != RANDOM_SEARCH and b != DIRECTED_SEARCH:
+            continue
+        j = _hear(p, bp, hk, x, y, invite_start, invite_items, i, est) if heard else -1
+        if j >= 0:
+            if b == DIRECTED_SEARCH and commit:
+                dx = target_x[i] - x[i]
+                dy = target_y[i] - y[i]
+                ex = est[0] - x[i]
+                ey = est[1] - y[i]
+                if ex * ex + ey * ey < dx * dx + dy * dy:
+                    target_x[i] = est[0]
+                    target_y[i] = est[1]
+            else:
+                target_x[i] = est[0]
+                target_y[i] = est[1]
+            behaviour[i] = DIRECTED_SEARCH
+            b = DIRECTED_SEARCH
+        elif b == DIRECTED_SEARCH and not commit:
+            behaviour[i] = RANDOM_SEARCH
+            b = RANDOM_SEARCH
+        h = heading[i]
+        if b == RANDOM_SEARCH:
+            turn = _avoid_turn(bp, x, y, h, i, body_start, body_items, geo) if avoid else 0.0
+            if turn != 0.0:
+                h = _wrap(h + turn)
+            elif bp.turn_free:
+                h = TWO_PI * draw(hk, i, STREAM_HEADING)
+            else:
+                h = _wrap(h + bp.max_turn * (2.0 * draw(hk, i, STREAM_TURN) - 1.0))
+            heading[i] = h
+            move_x[i] = l * np.cos(h)
+            move_y[i] = l * np.sin(h)
+            continue
+        dx = target_x[i] - x[i]
+        dy = target_y[i] - y[i]
+        d2 = dx * dx + dy * dy
+        if avoid and d2 > dock2:
+            turn = _avoid_turn(bp, x, y, h, i, body_start, body_items, geo)
+            if turn != 0.0:
+                h = _wrap(h + turn)
+                heading[i] = h
+                move_x[i] = l * np.cos(h)
+                move_y[i] = l * np.sin(h)
+                continue
+        if d2 == 0.0:
+            arrive[i] = True
+            continue
+        want = np.arctan2(dy, dx)
+        if not bp.turn_free:
+            diff = _wrap(want - h)
+            if abs(diff) > bp.max_turn:  # turn on the spot first
+                heading[i] = _wrap(h + (bp.max_turn if diff > 0.0 else -bp.max_turn))
+                continue
+        heading[i] = want
+        d = np.sqrt(d2)
+        if d <= l:
+            move_x[i] = dx
+            move_y[i] = dy
+            arrive[i] = True
+        else:
+            move_x[i] = l * dx / d
+            move_y[i] = l * dy / d
+
+
+# --------------------------------------------------------------------------- stage 1b: move
+
+
+@njit(inline="always", cache=True)
+def _sweep(
+    bp: BodyParams,
+    x: np.ndarray,
+    y: np.ndarray,
+    i: int,
+    px: float,
+    py: float,
+    vx: float,
+    vy: float,
+    skip: int,
+    start: np.ndarray,
+    items: np.ndarray,
+    geo: np.ndarray,
+    hit: np.ndarray,
+) -> float:
+    """The share t in [0, 1] of the displacement (vx, vy) from (px, py) before the first contact.
+
+    hit[0] gets the body touched (-1 if none). Bodies moving apart never block.
+    """
+    x0, y0, sx, sy = geo[0], geo[1], geo[2], geo[3]
+    nx = int(geo[4])
+    ny = int(geo[5])
+    cx = cell_of(x[i] - x0, sx, nx)  # binned where it started this step
+    cy = cell_of(y[i] - y0, sy, ny)
+    a = vx * vx + vy * vy
+    d2c = bp.contact * bp.contact
+    best = 1.0
+    hit[0] = -1
+    if a == 0.0:
+        return 1.0
+    for gy in range(max(0, cy - 1), min(ny, cy + 2)):
+        for gx in range(max(0, cx - 1), min(nx, cx + 2)):
+            c = gy * nx + gx
+            for q in range(start[c], start[c + 1]):
+                j = items[q]
+                if j == i or j == skip:
+                    continue
+                ex = px - x[j]
+                ey = py - y[j]
+                bb = vx * ex + vy * ey
+                if bb >= 0.0:
+                    continue  # not approaching
+                cc = ex * ex + ey * ey - d2c
+                if cc <= 0.0:
+                    t = 0.0
+                else:
+                    disc = bb * bb - a * cc
+                    if disc < 0.0:
+                        continue
+                    t = (-bb - np.sqrt(disc)) / a
+                    if t < 0.0:
+                        t = 0.0
+                if t < best or (t == best and hit[0] < 0):
+                    best = t
+                    hit[0] = j
+    return best
+
+
+@njit(cache=True, error_model="numpy")
+def resolve(
+    bp: BodyParams,
+    x: np.ndarray,
+    y: np.ndarray,
+    target_x: np.ndarray,
+    target_y: np.ndarray,
+    move_x: np.ndarray,
+    move_y: np.ndarray,
+    arrive: np.ndarray,
+    start: np.ndarray,
+    items: np.ndarray,
+    geo: np.ndarray,
+) -> None:
+    """Stage 1b: robots move in index order, each stopping at its first contact and sliding.
+
+    Every move keeps the mover clear of every other body where that body is now, so no two
+    bodies ever overlap (beyond rounding). A robot's whole path stays within one step of
+    where it was binned, so the 3 x 3 cells around its start hold every body it can touch.
+    """
+    hit = np.empty(1, np.int64)
+    bodies = bp.radius > 0.0
+    for i in range(x.shape[0]):
+        vx = move_x[i]
+        vy = move_y[i]
+        if vx == 0.0 and vy == 0.0:
+            continue
+        if not bodies:
+            if arrive[i]:
+                x[i] = target_x[i]
+                y[i] = target_y[i]
+            else:
+                x[i] += vx
+                y[i] += vy
+            continue
+        px = x[i]
+        py = y[i]
+        t = _sweep(bp, x, y, i, px, py, vx, vy, -1, start, items, geo, hit)
+        j = hit[0]
+        if j < 0:
+            if arrive[i]:
+                x[i] = target_x[i]
+                y[i] = target_y[i]
+            else:
+                x[i] = px + vx
+                y[i] = py + vy
+            continue
+        qx = px + t * vx
+        qy = py + t * vy
+        # Slide along body j with the rest of the step (its tangent only leads away from j).
+        nx_ = qx - x[j]
+        ny_ = qy - y[j]
+        nn = np.sqrt(nx_ * nx_ + ny_ * ny_)
+        rx = (1.0 - t) * vx
+        ry = (1.0 - t) * vy
+        if nn > 0.0:
+            nx_ /= nn
+            ny_ /= nn
+            dot = rx * nx_ + ry * ny_
+            rx -= dot * nx_
+            ry -= dot * ny_
+            t2 = _sweep(bp, x, y, i, qx, qy, rx, ry, j, start, items, geo, hit)
+            qx += t2 * rx
+            qy += t2 * ry
+        x[i] = qx
+        y[i] = qy
+
+
+# --------------------------------------------------------------------------- stage 2: detect
+
+
+@njit(cache=True, error_model="numpy")
+def detect(
+    p: Params,
+    bp: BodyParams,
+    x: np.ndarray,
+    y: np.ndarray,
+    behaviour: np.ndarray,
+    patch: np.ndarray,
+    target_x: np.ndarray,
+    target_y: np.ndarray,
+    prey_x: np.ndarray,
+    prey_y: np.ndarray,
+    prey_left: np.ndarray,
+    start: np.ndarray,
+    items: np.ndarray,
+    key: uint64,
+    step: int,
+) -> None:
+    """Stage 2 (kernel.detect_robots) with the detect probability and bodies' arrival.
+
+    A robot whose centre is on a patch with prey left notices it with probability
+    sensing.detect_probability. A recruit that reached its target (a body: touches it) and
+    noticed no prey goes back to random search.
+    """
+    r2 = p.patch_radius * p.patch_radius
+    nc = p.patch_cells
+    scale = nc / p.field_size
+    dp = bp.detect_probability
+    arrive2 = (bp.contact * (1.0 + OVERLAP_TOLERANCE)) ** 2
+    hk = step_key(key, uint64(step))
+    for i in range(behaviour.shape[0]):
+        b = behaviour[i]
+        if b != RANDOM_SEARCH and b != DIRECTED_SEARCH:
+            continue
+        c = cell_of(y[i], scale, nc) * nc + cell_of(x[i], scale, nc)
+        best = -1
+        best_d2 = r2
+        for q in range(start[c], start[c + 1]):
+            k = items[q]
+            if prey_left[k] <= 0.0:
+                continue
+            dx = x[i] - prey_x[k]
+            dy = y[i] - prey_y[k]
+            d2 = dx * dx + dy * dy
+            if d2 < best_d2 or (d2 == best_d2 and (best < 0 or k < best)):
+                best_d2 = d2
+                best = k
+        if best >= 0 and (dp >= 1.0 or draw(hk, i, STREAM_DETECT) < dp):
+            behaviour[i] = GRAZING
+            patch[i] = best
+        elif b == DIRECTED_SEARCH:
+            if bp.radius > 0.0:
+                dx = target_x[i] - x[i]
+                dy = target_y[i] - y[i]
+                there = dx * dx + dy * dy <= arrive2
+            else:
+                there = x[i] == target_x[i] and y[i] == target_y[i]
+            if there:
+                behaviour[i] = RANDOM_SEARCH
+
+
+# --------------------------------------------------------------------------- runs
+
+
+class Extra(NamedTuple):
+    """The body model's arrays of one run, beside the kernel's State."""
+
+    heading: np.ndarray  # float64[robots], radians
+    move_x: np.ndarray  # float64[robots], scratch: this step's planned displacement
+    move_y: np.ndarray
+    arrive: np.ndarray  # bool[robots], scratch: the displacement ends on the target
+    body_start: np.ndarray  # int32[cells**2 + 1], scratch: robots by cell
+    body_items: np.ndarray  # int32[robots]
+    geo: np.ndarray  # float64[6], scratch: the body grid's box and cells
+
+
+@njit(cache=True)
+def initial(p: Params, bp: BodyParams, key: uint64) -> tuple:
+    """The kernel's initial state with bodies placed, and the body model's arrays."""
+    s = kernel.initial_state(p, key)
+    if bp.radius > 0.0:
+        place_bodies(p, bp, s.x, s.y, key)
+    n = p.robots
+    heading = np.empty(n)
+    initial_heading(heading, key)
+    e = Extra(
+        heading,
+        np.zeros(n),
+        np.zeros(n),
+        np.zeros(n, np.bool_),
+        np.zeros(bp.cells * bp.cells + 1 if bp.grid_on else 1, np.int32),
+        np.zeros(n, np.int32),
+        np.zeros(6),
+    )
+    return s, e
+
+
+@njit(cache=True)
+def before_move(p: Params, bp: BodyParams, s: kernel.State, e: Extra, key: uint64, t: int) -> bool:
+    """Bin the inviters and the bodies, then plan every searching robot's move (stage 1a)."""
+    heard = s.tally[T_INVITERS] > 0
+    if heard:
+        kernel._bin_inviters(
+            p,
+            s.x,
+            s.y,
+            s.inviting,
+            s.invite_reps,
+            s.graze_start,
+            s.graze_items,
+            s.invite_start,
+            s.invite_items,
+        )
+    if bp.grid_on:
+        bin_bodies(bp, s.x, s.y, e.body_start, e.body_items, e.geo)
+    plan(
+        p,
+        bp,
+        s.x,
+        s.y,
+        s.behaviour,
+        s.target_x,
+        s.target_y,
+        e.heading,
+        e.move_x,
+        e.move_y,
+        e.arrive,
+        heard,
+        s.invite_start,
+        s.invite_items,
+        e.body_start,
+        e.body_items,
+        e.geo,
+        key,
+        t,
+    )
+    return heard
+
+
+@njit(cache=True)
+def after_move(p: Params, bp: BodyParams, s: kernel.State, key: uint64, t: int) -> None:
+    """Stages 2 to 5: detect (with its probability), then the kernel's graze, emotions, invites."""
+    detect(
+        p,
+        bp,
+        s.x,
+        s.y,
+        s.behaviour,
+        s.patch,
+        s.target_x,
+        s.target_y,
+        s.prey_x,
+        s.prey_y,
+        s.prey_left,
+        s.patch_cell_start,
+        s.patch_cell_items,
+        key,
+        t,
+    )
+    kernel.graze(
+        p,
+        s.behaviour,
+        s.load,
+        s.grazed,
+        s.patch,
+        s.prey_left,
+        s.demand,
+        s.tally,
+        s.graze_start,
+        s.graze_items,
+        key,
+        t,
+    )
+    kernel.update_robots(
+        p,
+        s.behaviour,
+        s.grazed,
+        s.hunger,
+        s.loneliness,
+        s.x,
+        s.y,
+        s.patch,
+        s.near_start,
+        s.near_items,
+        s.graze_start,
+        s.graze_items,
+        0,
+        p.robots,
+    )
+    kernel.decide_invites(
+        p, s.grazed, s.behaviour, s.hunger, s.loneliness, s.inviting, s.inviters, s.tally
+    )
+
+
+@njit(cache=True)
+def tallies(s: kernel.State, steps_to_half: float) -> np.ndarray:
+    out = np.empty(5)
+    out[0] = s.tally[T_REMOVED]
+    out[1] = s.tally[T_INVITE_STEPS]
+    out[2] = s.tally[T_GRAZE_STEPS]
+    out[3] = s.tally[T_FULL]
+    out[4] = steps_to_half
+    return out
+
+
+@njit(cache=True)
+def simulate_run(
+    p: Params,
+    bp: BodyParams,
+    seed: int,
+    run: int,
+    curve: np.ndarray,
+    record: bool,
+    rec: tuple,
+    rec_heading: np.ndarray,
+) -> np.ndarray:
+    """One run of the body model (kernel.simulate_run with stages 1 and 2 replaced)."""
+    key = run_key(seed, run)
+    s, e = initial(p, bp, key)
+    half = 0.5 * p.patch_content.sum()
+    steps_to_half = -1.0
+    if record:
+        kernel._snapshot(s, rec, 0)
+        rec[8][0] = s.prey_x
+        rec[9][0] = s.prey_y
+        rec_heading[0] = e.heading
+    for t in range(p.steps):
+        before_move(p, bp, s, e, key, t)
+        resolve(
+            bp,
+            s.x,
+            s.y,
+            s.target_x,
+            s.target_y,
+            e.move_x,
+            e.move_y,
+            e.arrive,
+            e.body_start,
+            e.body_items,
+            e.geo,
+        )
+        after_move(p, bp, s, key, t)
+        curve[t] = s.tally[T_REMOVED]
+        if steps_to_half < 0 and s.tally[T_REMOVED] >= half:
+            steps_to_half = t + 1.0
+        if record:
+            kernel._snapshot(s, rec, t + 1)
+            rec_heading[t + 1] = e.heading
+    return tallies(s, steps_to_half)
+
+
+@njit(parallel=True, cache=True)
+def simulate_runs(
+    p: Params, bp: BodyParams, seed: int, runs: np.ndarray, curves: np.ndarray
+) -> np.ndarray:
+    """Many runs of the body model in parallel: row q of the result is run ``runs[q]``'s tallies."""
+    out = np.empty((runs.shape[0], 5))
+    rec = kernel.empty_record()
+    rh = np.zeros((1, 1))
+    for q in prange(runs.shape[0]):
+        out[q] = simulate_run(p, bp, seed, runs[q], curves[q], False, rec, rh)
+    return out
+
+
+# --------------------------------------------------------------------------- batches (Python)
+
+
+def _records(p: Params, bp: BodyParams, seed: int, run: int, engine: str) -> tuple:
+    t1, n, k = p.steps + 1, p.robots, p.patch_content.shape[0]
+    rec = (
+        np.zeros((t1, n)),
+        np.zeros((t1, n)),
+        np.zeros((t1, n), np.int8),
+        np.zeros((t1, n), np.bool_),
+        np.zeros((t1, n)),
+        np.zeros((t1, n)),
+        np.zeros((t1, n)),
+        np.zeros((t1, k)),
+        np.zeros((1, k)),
+        np.zeros((1, k)),
+    )
+    heading = np.zeros((t1, n))
+    curve = np.zeros(p.steps)
+    if engine == "chipmunk":
+        from emoswarm.engine import chipmunk
+
+        chipmunk.simulate_run(p, bp, seed, run, curve, True, rec, heading)
+    else:
+        simulate_run(p, bp, seed, run, curve, True, rec, heading)
+    return rec, heading
+
+
+def run_batch(
+    config: Config,
+    p: Params,
+    idx: np.ndarray,
+    seed: int,
+    record: int = 0,
+    threads: int | None = None,
+) -> object:
+    """engine.run_batch for a configuration with the body model on (either physics engine)."""
+    import numba
+
+    from emoswarm.engine import BatchResult, Record
+
+    p, bp = make_body_params(config, p)
+    engine = config.physics.engine
+    curves = np.zeros((idx.size, p.steps))
+    if engine == "chipmunk":
+        from emoswarm.engine import chipmunk
+
+        tallies_ = np.empty((idx.size, 5))
+        for q, r in enumerate(idx):
+            tallies_[q] = chipmunk.simulate_run(p, bp, int(seed), int(r), curves[q])
+    else:
+        previous = numba.get_num_threads()
+        if threads is not None:
+            numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
+        try:
+            tallies_ = simulate_runs(p, bp, int(seed), idx, curves)
+        finally:
+            numba.set_num_threads(previous)
+    records = []
+    for r in idx[: max(0, record)]:
+        rec, heading = _records(p, bp, int(seed), int(r), engine)
+        x, y, b, inv, h, lo, load, prey, px, py = rec
+        records.append(
+            Record(
+                int(r), x, y, b, inv, h, lo, load, prey, px[0], py[0], p.patch_radius,
+                heading=heading, body_radius=bp.radius,
+            )  # fmt: skip
+        )
+    sth = tallies_[:, 4].copy()
+    sth[sth < 0] = np.nan
+    return BatchResult(
+        runs=idx,
+        prey_total=float(p.patch_content.sum()),
+        prey_removed=tallies_[:, 0].copy(),
+        invite_steps=tallies_[:, 1].copy(),
+        graze_steps=tallies_[:, 2].copy(),
+        robots_full=tallies_[:, 3].copy(),
+        steps_to_half=sth,
+        curves=curves.astype(np.float32),
+        records=tuple(records),
+    )
