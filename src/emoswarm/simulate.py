@@ -18,6 +18,7 @@ import pandas as pd
 
 from emoswarm.config import Config, load_scenario
 from emoswarm.engine import BatchResult, Record, as_runs, run_batch
+from emoswarm.engine.bodies import check_bodies
 from emoswarm.heuristics import Heuristic, resolve_heuristic
 
 __all__ = ["COLUMNS", "SimulationResult", "resolve", "simulate", "simulate_result"]
@@ -63,6 +64,7 @@ def resolve(
     h_opts = {k.split(".", 1)[1]: v for k, v in overrides.items() if k.startswith("heuristic.")}
     c_opts = {k: v for k, v in overrides.items() if not k.startswith("heuristic.")}
     config = load_scenario(scenario, c_opts or None)
+    check_bodies(config)  # bodies that cannot be placed are refused before anything runs
     h = resolve_heuristic(heuristic)
     if h_opts:
         h = h.with_options(**h_opts)

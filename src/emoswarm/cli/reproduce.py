@@ -8,6 +8,7 @@ from pathlib import Path
 import click
 
 from emoswarm.cli.common import parse_sets, seed_option, set_option
+from emoswarm.config import ConfigError
 from emoswarm.study.experiment import Study
 
 
@@ -32,6 +33,13 @@ from emoswarm.study.experiment import Study
 )
 @click.option("--sensitivity-runs", type=click.IntRange(2), default=200, show_default=True,
               help="Runs per cell in the sensitivity studies.")  # fmt: skip
+@click.option(
+    "--scenarios",
+    default="paper-a,paper-b",
+    show_default=True,
+    help="Case A and case B scenarios, comma-separated (e.g. bodies-a,bodies-b: robots with "
+    "bodies); claims C1-C6 are judged on them.",
+)
 @click.option("--force", is_flag=True, help="Replace a study with other parameters in --out.")
 @click.option("--threads", type=click.IntRange(1), default=None, help="Cap on compute threads.")
 @click.option("--progress/--no-progress", default=True, help="Show a progress bar.")
@@ -42,6 +50,7 @@ def reproduce(
     sets: tuple[str, ...],
     sensitivity: bool,
     sensitivity_runs: int,
+    scenarios: str,
     force: bool,
     threads: int | None,
     progress: bool,
@@ -54,8 +63,16 @@ def reproduce(
     from emoswarm.study.report import claims_text, sensitivity_table
     from emoswarm.study.report import reproduce as run_reproduction
 
-    study = Study(runs=runs, seed=seed, overrides=parse_sets(sets))
+    names = tuple(n.strip() for n in scenarios.split(",") if n.strip())
+    if len(names) != 2:
+        raise ConfigError(
+            f"--scenarios {scenarios!r}: name two scenarios, case A then case B "
+            "(e.g. paper-a,paper-b or bodies-a,bodies-b)"
+        )
+    study = Study(scenarios=names, runs=runs, seed=seed, overrides=parse_sets(sets))
     words = ["emoswarm", "reproduce", "--runs", str(runs), "--seed", str(seed), "--out", str(out)]
+    if names != ("paper-a", "paper-b"):
+        words += ["--scenarios", ",".join(names)]
     for item in sets:
         words += ["--set", item]
     if sensitivity:

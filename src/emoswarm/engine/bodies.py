@@ -168,6 +168,11 @@ def check_bodies(config: Config) -> None:
             f"field.size = {size} (needs 2 * radius <= size)"
         )
     if r == 0.0:
+        if config.physics.engine == "chipmunk":
+            raise ConfigError(
+                "key 'physics.engine' = 'chipmunk': pymunk moves bodies, so robots.radius must "
+                "be > 0 (got 0: points)"
+            )
         return
     sizes = group_sizes(config.robots.count, len(config.release.points))
     scatter = float(config.release.scatter)

@@ -45,6 +45,7 @@ __all__ = [
     "cell_key",
     "check_study_dir",
     "run_study",
+    "readings_for",
     "sensitivity_studies",
 ]
 
@@ -333,11 +334,42 @@ READINGS: tuple[Reading, ...] = (
 )  # fmt: skip
 
 
+#: Robots with bodies (MODEL.md, "Robots with bodies"): the sensitivity of a body study
+#: sweeps body radius, turn limit and radio loss besides the paper's open choices.
+BODY_READINGS: tuple[Reading, ...] = (
+    Reading("radius-0.2", "robots.radius", {"robots.radius": 0.2}, "smaller bodies (r = 0.2)"),
+    Reading("radius-0.5", "robots.radius", {"robots.radius": 0.5}, "larger bodies (r = 0.5)"),
+    Reading("max-turn-0.25", "robots.max_turn", {"robots.max_turn": 0.25},
+            "half the turn rate per step"),
+    Reading("max-turn-pi", "robots.max_turn", {"robots.max_turn": 3.141592653589793},
+            "any heading every step (the paper's walk)"),
+    Reading("radio-loss-0", "radio.loss_probability", {"radio.loss_probability": 0.0},
+            "a perfect radio"),
+    Reading("radio-loss-0.3", "radio.loss_probability", {"radio.loss_probability": 0.3},
+            "three invites in ten lost"),
+)  # fmt: skip
+
+
+def readings_for(base: Study) -> tuple[Reading, ...]:
+    """READINGS, and for a study on robots with bodies also BODY_READINGS.
+
+    Bodies cannot start scattered within 2 of a corner (30 bodies do not fit), so a body
+    study leaves that reading out.
+    """
+    from emoswarm.config import load_scenario
+
+    c_opts = {k: v for k, v in base.overrides.items() if not k.startswith("heuristic.")}
+    if not any(load_scenario(s, c_opts or None).bodies_on for s in base.scenarios):
+        return READINGS
+    return tuple(r for r in READINGS if r.name != "release-scatter-2") + BODY_READINGS
+
+
 def sensitivity_studies(
-    base: Study, runs: int, readings: Iterable[Reading] = READINGS
+    base: Study, runs: int, readings: Iterable[Reading] | None = None
 ) -> list[tuple[Reading, Study]]:
     """The base study once per reading, with ``runs`` runs per cell and the reading's overrides
-    on top of the base's."""
+    on top of the base's (readings: :func:`readings_for` the base unless given)."""
+    readings = readings_for(base) if readings is None else readings
     return [
         (
             r,

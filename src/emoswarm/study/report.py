@@ -32,6 +32,7 @@ from emoswarm.study.experiment import (
     StudyResult,
     check_study_dir,
     run_study,
+    readings_for,
     sensitivity_studies,
 )
 from emoswarm.study.stats import cell_statistics, pairwise_tests
@@ -308,12 +309,16 @@ def reproduce(
     progress: bool = True,
     threads: int | None = None,
     sensitivity_runs: int | None = None,
-    readings: Sequence[Reading] = READINGS,
+    readings: Sequence[Reading] | None = None,
     command: str = "emoswarm reproduce",
     on_cell_done: Callable[[str, str], None] | None = None,
 ) -> Reproduction:
-    """Run (or resume) the study, then write figures, ``report.md`` and ``report.html``."""
+    """Run (or resume) the study, then write figures, ``report.md`` and ``report.html``.
+
+    ``readings`` default to :func:`readings_for` the study (body studies add theirs).
+    """
     out = Path(out)
+    readings = readings_for(study) if readings is None else readings
     check_outputs(study, out, force, sensitivity_runs, readings)
     result = run_study(study, out, force, progress, threads, on_cell_done, desc="study")
     table = read_table(out / "runs.parquet")  # every reported number comes from the file

@@ -1,0 +1,123 @@
+"""The body model's independent check: the robots moved by pymunk (Chipmunk2D, as in ARGoS).
+
+``physics.engine = "chipmunk"`` keeps every stage of the model (listening, heading choice,
+avoidance, detection, grazing, emotions, invites: engine/bodies.py and the kernel) and hands
+only the move itself to a physics engine: each robot is a pymunk disc of mass 1 with no
+friction and no bounce; a searching robot is a dynamic body driven at its planned
+displacement per step, a grazing or shut-down robot a kinematic body at rest (an obstacle
+nothing can push). A step is :data:`SUBSTEPS` pymunk steps; contacts are Chipmunk's own
+(impulses, not the kernel's sweep-and-slide), so searching robots may push one another.
+
+It is slow (Python drives pymunk robot by robot) and there for checking: on runs with bodies
+on, the two engines agree in distribution (tests/test_bodies_chipmunk.py).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from emoswarm.config import ConfigError
+from emoswarm.engine import bodies
+from emoswarm.engine.kernel import GRAZING, SHUT_DOWN, T_REMOVED, Params, _snapshot
+from emoswarm.engine.rng import run_key
+
+#: pymunk steps per model step (a dynamic body penetrates at most its step / SUBSTEPS).
+SUBSTEPS = 16
+#: Contact solver iterations per pymunk step.
+ITERATIONS = 20
+#: Overlap that Chipmunk leaves unresolved, as a share of the radius (its collision slop).
+SLOP = 1e-3
+
+
+def _pymunk():
+    try:
+        import pymunk
+    except ImportError:  # pragma: no cover - pymunk is a dependency of the dev/physics extras
+        raise ConfigError(
+            "key 'physics.engine' = 'chipmunk' needs pymunk: pip install 'emoswarm[physics]'"
+        ) from None
+    return pymunk
+
+
+def _compiled(p: Params, bp: bodies.BodyParams, s: object, e: object, key: object) -> tuple:
+    """The compiled stages' entry points for these argument types.
+
+    Calling a Numba dispatcher types its arguments every time (for the State's 26 arrays,
+    most of a step's time here); the compiled entry point of the one signature skips that.
+    """
+    from numba import typeof
+
+    sig_b = tuple(typeof(a) for a in (p, bp, s, e, key, 0))
+    sig_a = tuple(typeof(a) for a in (p, bp, s, key, 0))
+    return bodies.before_move.compile(sig_b), bodies.after_move.compile(sig_a)
+
+
+def simulate_run(
+    p: Params,
+    bp: bodies.BodyParams,
+    seed: int,
+    run: int,
+    curve: np.ndarray,
+    record: bool = False,
+    rec: tuple | None = None,
+    rec_heading: np.ndarray | None = None,
+) -> np.ndarray:
+    """One run with pymunk moving the robots; the same tallies as bodies.simulate_run."""
+    pymunk = _pymunk()
+    if bp.radius <= 0.0:
+        raise ConfigError("key 'physics.engine' = 'chipmunk' needs robots.radius > 0 (bodies)")
+    key = run_key(seed, run)
+    s, e = bodies.initial(p, bp, key)
+    space = pymunk.Space()
+    space.gravity = (0.0, 0.0)
+    space.damping = 1.0
+    space.iterations = ITERATIONS
+    space.collision_slop = SLOP * bp.radius
+    dynamic, kinematic = pymunk.Body.DYNAMIC, pymunk.Body.KINEMATIC
+    robots = []
+    for i in range(p.robots):
+        body = pymunk.Body(body_type=dynamic)
+        body.position = (float(s.x[i]), float(s.y[i]))
+        shape = pymunk.Circle(body, bp.radius)
+        shape.mass = 1.0
+        shape.friction = 0.0
+        shape.elasticity = 0.0
+        space.add(body, shape)
+        robots.append(body)
+    half = 0.5 * p.patch_content.sum()
+    steps_to_half = -1.0
+    if record:
+        _snapshot(s, rec, 0)
+        rec[8][0] = s.prey_x
+        rec[9][0] = s.prey_y
+        rec_heading[0] = e.heading
+    x, y, behaviour = s.x, s.y, s.behaviour
+    dt = 1.0 / SUBSTEPS
+    before, after = _compiled(p, bp, s, e, key)
+    for t in range(p.steps):
+        before(p, bp, s, e, key, t)
+        movers = []
+        for i, body in enumerate(robots):
+            if behaviour[i] == GRAZING or behaviour[i] == SHUT_DOWN:
+                if body.body_type != kinematic:
+                    body.body_type = kinematic
+                    body.velocity = (0.0, 0.0)
+                continue
+            if body.body_type != dynamic:
+                body.body_type = dynamic
+            body.velocity = (float(e.move_x[i]), float(e.move_y[i]))
+            movers.append(i)
+        for _ in range(SUBSTEPS):
+            space.step(dt)
+        for i in movers:
+            body = robots[i]
+            x[i], y[i] = body.position
+            body.velocity = (0.0, 0.0)
+        after(p, bp, s, key, t)
+        curve[t] = s.tally[T_REMOVED]
+        if steps_to_half < 0 and s.tally[T_REMOVED] >= half:
+            steps_to_half = t + 1.0
+        if record:
+            _snapshot(s, rec, t + 1)
+            rec_heading[t + 1] = e.heading
+    return bodies.tallies(s, steps_to_half)
