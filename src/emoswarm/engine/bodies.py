@@ -65,6 +65,8 @@ from emoswarm.engine.kernel import (
     Params,
 )
 from emoswarm.engine.rng import (
+    _C_ROBOT,
+    _GOLDEN,
     INIT_STEP,
     STREAM_DETECT,
     STREAM_HEADING,
@@ -75,8 +77,6 @@ from emoswarm.engine.rng import (
     STREAM_SCATTER_A,
     STREAM_SCATTER_R,
     STREAM_TURN,
-    _C_ROBOT,
-    _GOLDEN,
     draw,
     mix64,
     run_key,
@@ -601,7 +601,7 @@ def _sweep(
             c = gy * nx + gx
             for q in range(start[c], start[c + 1]):
                 j = items[q]
-                if j == i or j == skip:
+                if j in (i, skip):
                     continue
                 ex = px - x[j]
                 ey = py - y[j]
@@ -1023,8 +1023,20 @@ def run_batch(
         x, y, b, inv, h, lo, load, prey, px, py = rec
         records.append(
             Record(
-                int(r), x, y, b, inv, h, lo, load, prey, px[0], py[0], p.patch_radius,
-                heading=heading, body_radius=bp.radius,
+                int(r),
+                x,
+                y,
+                b,
+                inv,
+                h,
+                lo,
+                load,
+                prey,
+                px[0],
+                py[0],
+                p.patch_radius,
+                heading=heading,
+                body_radius=bp.radius,
             )  # fmt: skip
         )
     sth = tallies_[:, 4].copy()

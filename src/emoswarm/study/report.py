@@ -31,8 +31,8 @@ from emoswarm.study.experiment import (
     Study,
     StudyResult,
     check_study_dir,
-    run_study,
     readings_for,
+    run_study,
     sensitivity_studies,
 )
 from emoswarm.study.stats import cell_statistics, pairwise_tests
