@@ -66,7 +66,7 @@ def simulate_run(
     pymunk = _pymunk()
     if bp.radius <= 0.0:
         raise ConfigError("key 'physics.engine' = 'chipmunk' needs robots.radius > 0 (bodies)")
-    key = run_key(seed, run)
+    key = np.uint64(run_key(seed, run))  # a Python int from outside Numba: keep it uint64
     s, e = bodies.initial(p, bp, key)
     space = pymunk.Space()
     space.gravity = (0.0, 0.0)

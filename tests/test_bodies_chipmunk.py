@@ -1,0 +1,60 @@
+"""The body model checked against Chipmunk2D (engine/chipmunk.py, pymunk): same robots, same law."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.stats import ks_2samp
+
+from emoswarm.config import load_scenario
+from emoswarm.engine import run_batch
+from emoswarm.heuristics import BUILTIN
+
+pytest.importorskip("pymunk")
+
+#: Chipmunk resolves contacts with impulses over SUBSTEPS sub-steps: a body may sink into
+#: another by about its sub-step before the solver pushes it out. Overlap it keeps within:
+CHIPMUNK_TOLERANCE = 0.1  # of a diameter
+
+
+def worst_overlap(rec, radius: float) -> float:
+    worst = -np.inf
+    for t in range(rec.x.shape[0]):
+        d = np.hypot(rec.x[t][:, None] - rec.x[t][None, :], rec.y[t][:, None] - rec.y[t][None, :])
+        np.fill_diagonal(d, np.inf)
+        worst = max(worst, (2 * radius - d.min()) / (2 * radius))
+    return float(worst)
+
+
+def test_chipmunk_keeps_bodies_apart_and_settled_robots_still():
+    config = load_scenario("bodies-b", {"steps": 400, "physics.engine": "chipmunk"})
+    res = run_batch(config, BUILTIN["rsii"], 1, seed=2, record=1)
+    rec = res.records[0]
+    assert worst_overlap(rec, config.robots.radius) <= CHIPMUNK_TOLERANCE
+    settled = (rec.behaviour[:-1] >= 2) & (rec.behaviour[1:] >= 2)
+    moved = (rec.x[1:] != rec.x[:-1]) | (rec.y[1:] != rec.y[:-1])
+    assert not (settled & moved).any()
+    removed = np.concatenate([[0.0], res.curves[0]])
+    assert np.allclose(rec.prey_left.sum(axis=1) + removed, config.prey_total)
+
+
+def test_chipmunk_and_kernel_agree_in_distribution_with_a_control_that_fails():
+    """100 runs per engine of bodies-a with hl (500 steps): two-sample KS on prey removed.
+
+    The control swaps in a kernel whose radio loses every invite (hl then removes what rs
+    removes): the same test must tell it from chipmunk, or agreement would mean nothing.
+    """
+    kern = load_scenario("bodies-a", {"steps": 500})
+    chip = kern.replace({"physics.engine": "chipmunk"})
+    a = run_batch(chip, BUILTIN["hl"], 100, seed=21).prey_removed
+    b = run_batch(kern, BUILTIN["hl"], range(1000, 1100), seed=21).prey_removed
+    same = ks_2samp(a, b)
+    print(f"chipmunk vs kernel: KS D = {same.statistic:.3f}, p = {same.pvalue:.3f}")
+    assert same.pvalue > 0.01
+    deaf = kern.replace({"radio.loss_probability": 1.0})
+    c = run_batch(deaf, BUILTIN["hl"], range(1000, 1100), seed=21).prey_removed
+    control = ks_2samp(a, c)
+    print(
+        f"chipmunk vs deaf kernel (control): KS D = {control.statistic:.3f}, p = {control.pvalue:.2g}"
+    )
+    assert control.pvalue < 0.01
