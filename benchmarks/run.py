@@ -1,4 +1,4 @@
-"""``make bench``: the three benchmarks of emoswarm's engine, written to benchmarks/RESULTS.md.
+"""``make bench``: the benchmarks of emoswarm's engine, written to benchmarks/RESULTS.md.
 
 1. The floor: the paper's whole study (2 scenarios x 3 heuristics x 500 runs x 60 robots x
    1500 steps) against a bare Numba random walk of the same runs, robots and steps.
@@ -7,6 +7,8 @@
 3. Scale: one field of N = 1e3 .. 1e6 robots at the paper's densities (benchmarks/scale.py),
    ns per robot-step, wall time and state memory per robot from peak RSS, each N in a fresh
    process; a log-log plot in benchmarks/scaling.png.
+4. Robots with bodies (benchmarks/bodies.py): ns per robot-step against the point model at
+   60 robots, one swarm of 1e3 .. 1e5 bodies, and the chipmunk path with its KS cross-check.
 
 Every figure is measured in this run; times are medians of ``--repeats`` (the floor and the
 study interleaved), and the figures that matter are ratios. ``--quick`` shrinks everything
@@ -366,6 +368,11 @@ def main() -> None:
     scale = bench_scale(sizes, 300 if q else 1500, "hl", args.scale_threads)
     plot_scale(scale, HERE / "scaling.png")
     text = report(m, floor, mesa, scale, q)
+    # Robots with bodies (benchmarks/bodies.py).
+    from bodies import bench_bodies, report_lines
+
+    print("4. bodies ...", flush=True)
+    text += "\n\n" + "\n".join(report_lines(bench_bodies(q, args.repeats)))
     args.out.write_text(text, encoding="utf-8")
     print(text)
 

@@ -193,17 +193,19 @@ def check_bodies(config: Config) -> None:
             "point, more release.points, or a smaller radius)"
         )
     pts = np.asarray(config.release.points, dtype=np.float64).reshape(-1, 2)
-    for a in range(len(pts)):
-        for b in range(a + 1, len(pts)):
-            if sizes[a] == 0 or sizes[b] == 0:
-                continue
+    used = np.flatnonzero(sizes > 0)
+    if used.size > 1:
+        from scipy.spatial import cKDTree
+
+        close = cKDTree(pts[used]).query_pairs(2.0 * reach, output_type="ndarray")
+        if len(close):
+            a, b = (int(used[k]) for k in sorted(close[0]))
             gap = float(np.hypot(*(pts[a] - pts[b])))
-            if gap < 2.0 * reach:
-                raise ConfigError(
-                    f"key 'release.points' = {config.release.points}: points {a} and {b} are "
-                    f"{gap:.3g} apart, but the bodies released at each reach {reach:.3g} from "
-                    f"it (robots.radius = {r}): their release discs would overlap"
-                )
+            raise ConfigError(
+                f"key 'release.points': points {a} = {pts[a].tolist()} and {b} = "
+                f"{pts[b].tolist()} are {gap:.3g} apart, but the bodies released at each reach {reach:.3g} from "
+                f"it (robots.radius = {r}): their release discs would overlap"
+            )
 
 
 def make_body_params(config: Config, p: Params) -> tuple[Params, BodyParams]:

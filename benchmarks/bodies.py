@@ -1,0 +1,210 @@
+"""The body model's benchmark (robots with bodies, engine/bodies.py and engine/chipmunk.py).
+
+1. 60 robots: ns per robot-step of ``bodies-a`` (every body option on) against the point
+   model ``paper-a``, the same runs on one thread, repeats interleaved (goal: at most 2x).
+2. One swarm of N = 1e3 .. 1e5 bodies at the paper's densities (benchmarks/scale.py's field,
+   groups of 30 released on a grid of points so that their packed discs do not touch), ns
+   per robot-step on one thread (goal: flat within 2x).
+3. Chipmunk: ns per robot-step of ``physics.engine = "chipmunk"`` on bodies-a, and the
+   cross-check: removed_pct per cell (bodies-a/b x rs/rsii/hl), 100 runs per engine, two-sample
+   KS, with a control (the kernel with a deaf radio) that must be told apart.
+
+``python benchmarks/bodies.py [--quick]`` prints the section; ``benchmarks/run.py`` adds it to
+RESULTS.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+import numba  # noqa: E402
+from scipy.stats import ks_2samp  # noqa: E402
+
+from emoswarm.config import load_scenario  # noqa: E402
+from emoswarm.engine import run_batch  # noqa: E402
+from emoswarm.heuristics import BUILTIN  # noqa: E402
+
+SEED = 20261215
+CELLS = [(s, h) for s in ("bodies-a", "bodies-b") for h in ("rs", "rsii", "hl")]
+
+
+def _timed(config, runs: int) -> float:
+    t0 = time.perf_counter()
+    run_batch(config, BUILTIN["hl"], runs, seed=SEED, threads=1)
+    return time.perf_counter() - t0
+
+
+def bench_sixty(runs: int, steps: int, repeats: int) -> dict:
+    point = load_scenario("paper-a", {"steps": steps})
+    body = load_scenario("bodies-a", {"steps": steps})
+    _timed(point, 2)
+    _timed(body, 2)  # compile (or load from cache) outside the timing
+    tp, tb = [], []
+    for _ in range(repeats):
+        tp.append(_timed(point, runs))
+        tb.append(_timed(body, runs))
+    robot_steps = runs * point.robots.count * steps
+    p_ns = float(np.median(tp)) / robot_steps * 1e9
+    b_ns = float(np.median(tb)) / robot_steps * 1e9
+    return {"runs": runs, "steps": steps, "point_ns": p_ns, "body_ns": b_ns, "ratio": b_ns / p_ns}
+
+
+def swarm_config(n: int, steps: int):
+    """benchmarks/scale.py's field for n robots, bodies-a's body, release points on a grid."""
+    from scale import GROUP, scaled_config
+
+    base = scaled_config(n, steps=steps)
+    size = base.field.size
+    m = max(1, round(n / GROUP))
+    side = math.ceil(math.sqrt(m))
+    g = (np.arange(side) + 0.5) * size / side
+    pts = np.array([(x, y) for y in g for x in g])[:m]
+    body = load_scenario("bodies-a")
+    keys = {
+        "robots.radius": body.robots.radius,
+        "robots.max_turn": body.robots.max_turn,
+        "robots.avoidance_range": body.robots.avoidance_range,
+        "sensing.detect_probability": body.sensing.detect_probability,
+        "radio.loss_probability": body.radio.loss_probability,
+        "radio.range_noise": body.radio.range_noise,
+    }
+    return base.replace({"release.points": pts.tolist(), **keys})
+
+
+def bench_swarm(sizes: list[int], steps: int) -> list[dict]:
+    run_batch(swarm_config(1000, 5), BUILTIN["hl"], 1, threads=1)
+    rows = []
+    for n in sizes:
+        config = swarm_config(n, steps)
+        t0 = time.perf_counter()
+        res = run_batch(config, BUILTIN["hl"], 1, seed=SEED, threads=1)
+        wall = time.perf_counter() - t0
+        rows.append(
+            {
+                "n": n,
+                "wall_s": wall,
+                "ns": wall / (n * steps) * 1e9,
+                "removed_pct": float(100 * res.prey_removed[0] / res.prey_total),
+            }
+        )
+    return rows
+
+
+def _chip_cell(args: tuple[str, str, int, int]) -> dict:
+    scenario, h, runs, steps = args
+    numba.set_num_threads(1)
+    kern = load_scenario(scenario, {"steps": steps})
+    chip = kern.replace({"physics.engine": "chipmunk"})
+    t0 = time.process_time()
+    a = run_batch(chip, BUILTIN[h], runs, seed=SEED).prey_removed
+    cpu = time.process_time() - t0
+    t0 = time.process_time()
+    b = run_batch(kern, BUILTIN[h], range(10_000, 10_000 + runs), seed=SEED).prey_removed
+    kcpu = time.process_time() - t0
+    deaf = kern.replace({"radio.loss_probability": 1.0})
+    c = run_batch(deaf, BUILTIN[h], range(10_000, 10_000 + runs), seed=SEED).prey_removed
+    total = kern.prey_total
+    same, control = ks_2samp(a, b), ks_2samp(a, c)
+    return {
+        "cell": f"{scenario}/{h}",
+        "runs": runs,
+        "steps": steps,
+        "chip_median": float(np.median(a) / total * 100),
+        "kernel_median": float(np.median(b) / total * 100),
+        "ks": float(same.statistic),
+        "p": float(same.pvalue),
+        "control_p": float(control.pvalue),
+        "chip_ns": cpu / (runs * kern.robots.count * steps) * 1e9,
+        "kernel_ns": kcpu / (runs * kern.robots.count * steps) * 1e9,
+    }
+
+
+def bench_chipmunk(runs: int, steps: int, workers: int) -> list[dict]:
+    jobs = [(s, h, runs, steps) for s, h in CELLS]
+    with ProcessPoolExecutor(max(1, min(workers, len(jobs)))) as pool:
+        return list(pool.map(_chip_cell, jobs))
+
+
+def bench_bodies(quick: bool, repeats: int = 3) -> dict:
+    return {
+        "sixty": bench_sixty(20 if quick else 200, 300 if quick else 1500, 1 if quick else repeats),
+        "swarm": bench_swarm(
+            [1000, 10_000] if quick else [1000, 10_000, 100_000], 300 if quick else 1500
+        ),
+        "chipmunk": bench_chipmunk(
+            10 if quick else 100, 300 if quick else 1500, os.cpu_count() or 1
+        ),
+    }
+
+
+def report_lines(b: dict) -> list[str]:
+    s = b["sixty"]
+    first = b["swarm"][0]["ns"]
+    chip = b["chipmunk"]
+    chip_ns = float(np.mean([c["chip_ns"] for c in chip]))
+    kern_ns = float(np.mean([c["kernel_ns"] for c in chip]))
+    lines = [
+        "## 4. Robots with bodies",
+        "",
+        f"benchmarks/bodies.py. 60 robots: {s['runs']} runs of {s['steps']} steps, hl, one "
+        "thread; bodies-a has every body option on (radius 0.35, turn limit, avoidance, detect "
+        "probability, radio loss and range noise).",
+        "",
+        "| | ns per robot-step (one thread) |",
+        "|---|---|",
+        f"| point model (paper-a) | {s['point_ns']:.1f} |",
+        f"| bodies (bodies-a), kernel | {s['body_ns']:.1f} |",
+        f"| **bodies / point** | **{s['ratio']:.2f}x** (goal at most 2x) |",
+        f"| bodies, chipmunk (pymunk), CPU per robot-step | {chip_ns:.0f} "
+        f"({chip_ns / kern_ns:.0f}x the kernel's {kern_ns:.0f} in the same processes) |",
+        "",
+        "One swarm of N bodies at the paper's densities (scale.py's field; groups of 30 on a grid "
+        "of release points), hl, one run on one thread:",
+        "",
+        "| N | wall s | ns per robot-step | / N=1e3 | removed % |",
+        "|---|---|---|---|---|",
+    ]
+    for r in b["swarm"]:
+        lines.append(
+            f"| {r['n']:,} | {r['wall_s']:.1f} | {r['ns']:.1f} | {r['ns'] / first:.2f} | "
+            f"{r['removed_pct']:.1f} |"
+        )
+    lines += [
+        "",
+        "Goal: flat within 2x. Cross-check against Chipmunk2D (pymunk): removed_pct per cell, "
+        f"{chip[0]['runs']} runs of {chip[0]['steps']} steps per engine, two-sample KS; agreement where "
+        "p > 0.01; the control (the kernel with radio.loss_probability = 1) must be rejected "
+        "(p < 0.01) for hl and rsii (for rs, which never invites, it is the same model).",
+        "",
+        "| cell | chipmunk median % | kernel median % | KS D | p | agree | control p |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for c in chip:
+        lines.append(
+            f"| {c['cell']} | {c['chip_median']:.1f} | {c['kernel_median']:.1f} | "
+            f"{c['ks']:.3f} | {c['p']:.3f} | {'yes' if c['p'] > 0.01 else 'NO'} | "
+            f"{c['control_p']:.2g} |"
+        )
+    return lines + [""]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    args = ap.parse_args()
+    print("\n".join(report_lines(bench_bodies(args.quick))))
+
+
+if __name__ == "__main__":
+    main()
