@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Rectangle
@@ -114,7 +115,14 @@ class Scene:
                 zorder=2,
             )
             dot = max(3.0, side / 90.0)
+            body = float(getattr(rec, "body_radius", 0.0))
+            if body > 0:  # robots with bodies: discs to scale (diameter in points)
+                dot = max(1.0, 2.0 * body * pt_per_unit)
             robots = ax.scatter(rec.x[0], rec.y[0], s=dot**2, lw=0.3, ec="white", zorder=3)
+            heads = None
+            if rec.heading is not None and body > 0:  # a tick from centre to edge: heading
+                heads = LineCollection([], colors="black", linewidths=0.8, zorder=4)
+                ax.add_collection(heads)
             ax.set_title(rp.label, fontsize=11, loc="left", pad=16)
             status = ax.text(
                 0.0,
@@ -131,6 +139,8 @@ class Scene:
                     "prey": prey,
                     "invite": invite,
                     "robots": robots,
+                    "heads": heads,
+                    "body": body,
                     "status": status,
                     "codes": rp.categories(),
                     "removed": rp.removed_pct(),
@@ -187,6 +197,10 @@ class Scene:
             codes = pan["codes"][t]
             pan["robots"].set_offsets(xy)
             pan["robots"].set_facecolors(self.colours[codes])
+            if pan["heads"] is not None:
+                h = np.asarray(rec.heading[t], dtype=float)
+                ends = xy + pan["body"] * np.column_stack([np.cos(h), np.sin(h)])
+                pan["heads"].set_segments(np.stack([xy, ends], axis=1))
             pan["prey"].set_sizes(np.asarray(rec.prey_left[t], dtype=float) * pan["prey_scale"])
             inviting = np.asarray(rec.inviting[t], dtype=bool)
             pan["invite"].set_offsets(xy[inviting] if inviting.any() else np.empty((0, 2)))

@@ -152,6 +152,9 @@ def page_data(replays: Sequence[Replay], title: str | None = None) -> dict[str, 
                 "code": encode(p.categories(), "uint8"),
                 "prey_left": encode(np.asarray(rec.prey_left, dtype=np.float32), "float32"),
                 "removed_pct": encode(p.removed_pct(), "float64"),
+                # Robots with bodies: drawn to scale, with a tick for the heading.
+                "body_radius": float(getattr(rec, "body_radius", 0.0)),
+                "heading": None if rec.heading is None else encode(rec.heading, "float32"),
             }
         )
     return {

@@ -47,6 +47,7 @@
       code: decode(p.code),
       preyLeft: decode(p.prey_left),
       removed: decode(p.removed_pct),
+      heading: p.heading ? decode(p.heading) : null, // robots with bodies
       counts: new Int32Array((STEPS + 1) * CATS.length),
     };
     for (let t = 0; t <= STEPS; t++)
@@ -252,7 +253,8 @@
       }
       c.globalAlpha = 1;
     }
-    const r = Math.max(3, W / 140);
+    // Bodies are drawn to scale (at least 1 px), points as dots.
+    const r = m.body_radius > 0 ? Math.max(1, m.body_radius * unit) : Math.max(3, W / 140);
     c.lineWidth = 0.8;
     c.strokeStyle = "#ffffff";
     for (let i = 0; i < n; i++) {
@@ -260,6 +262,20 @@
       c.beginPath();
       c.arc(sx(q.x[base + i]), sy(q.y[base + i]), r, 0, 2 * Math.PI);
       c.fill();
+      c.stroke();
+    }
+    if (q.heading) {
+      // the heading: a tick from the centre to the body's edge (screen y points down)
+      c.strokeStyle = "#000";
+      c.lineWidth = 1;
+      c.beginPath();
+      for (let i = 0; i < n; i++) {
+        const hx = sx(q.x[base + i]);
+        const hy = sy(q.y[base + i]);
+        const a = q.heading[base + i];
+        c.moveTo(hx, hy);
+        c.lineTo(hx + r * Math.cos(a), hy - r * Math.sin(a));
+      }
       c.stroke();
     }
     if (selected && panels[selected.panel] === q) {
