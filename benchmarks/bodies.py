@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import multiprocessing
 import os
 import sys
 import time
@@ -132,11 +133,14 @@ def _chip_cell(args: tuple[str, str, int, int]) -> dict:
 
 def bench_chipmunk(runs: int, steps: int, workers: int) -> list[dict]:
     jobs = [(s, h, runs, steps) for s, h in CELLS]
-    with ProcessPoolExecutor(max(1, min(workers, len(jobs)))) as pool:
+    # spawn, not fork: the parent has started OpenMP threads (Numba's parallel runs)
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max(1, min(workers, len(jobs))), mp_context=ctx) as pool:
         return list(pool.map(_chip_cell, jobs))
 
 
 def bench_bodies(quick: bool, repeats: int = 3) -> dict:
+    print("  bodies: 60 robots, one swarm, chipmunk ...", flush=True)
     return {
         "sixty": bench_sixty(20 if quick else 200, 300 if quick else 1500, 1 if quick else repeats),
         "swarm": bench_swarm(

@@ -188,7 +188,10 @@ def test_heading_changes_by_at_most_the_turn_limit():
 
 
 def test_a_patch_holds_only_the_bodies_that_fit():
-    """Grazers on a patch of radius 1 are bodies whose centres lie on it: 7 of radius 0.5 fit."""
+    """Grazers on a patch of radius 1 have their centres on it: at most 5 bodies of radius 0.5.
+
+    (Packing discs in a disc: 6 or 7 need a ratio of radii of exactly 3, centres on the rim.)
+    """
     config = load_scenario("paper-a", {"steps": 600, "robots.radius": 0.5})
     rec = run_batch(config, BUILTIN["rsii"], 1, seed=2, record=1).records[0]
     grazing = rec.behaviour == 2
@@ -197,7 +200,7 @@ def test_a_patch_holds_only_the_bodies_that_fit():
         g = grazing[t]
         d = np.hypot(rec.x[t][g][:, None] - rec.prey_x, rec.y[t][g][:, None] - rec.prey_y)
         per_patch.append(np.bincount(d.argmin(axis=1), minlength=rec.prey_x.size).max())
-    assert 2 <= max(per_patch) <= 7
+    assert 2 <= max(per_patch) <= 5
 
 
 # --------------------------------------------------------------------------- options
