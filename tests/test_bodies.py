@@ -265,3 +265,14 @@ def test_runs_do_not_depend_on_the_batch():
     one = run_batch(config, BUILTIN["hl"], [4], seed=9)
     assert all_.prey_removed[4] == one.prey_removed[0]
     assert np.array_equal(all_.curves[4], one.curves[0])
+
+
+def test_runs_do_not_depend_on_the_body_grid():
+    """Ties between bodies go to the lowest index, so the cell size never changes a run."""
+    config = load_scenario("bodies-a", {"steps": 300})
+    p, bp = bodies.make_body_params(config, make_params(config, BUILTIN["hl"]))
+    out = []
+    for cells in (bp.cells, 4, 64):
+        curves = np.zeros((4, 300))
+        out.append(bodies.simulate_runs(p, bp._replace(cells=cells), 3, np.arange(4), curves))
+    assert np.array_equal(out[0], out[1]) and np.array_equal(out[0], out[2])

@@ -97,6 +97,8 @@ NOISE_CUT = 4.0
 MAX_SCATTER_ATTEMPTS = 10_000
 #: Scattered bodies may cover at most this share of the scatter disc (rejection sampling).
 MAX_SCATTER_COVER = 0.35
+#: The body grid has at most max(4096, 4 robots) cells, and never more than this.
+MAX_BODY_CELLS = 1 << 22
 _TO_UNIT = 1.0 / 9007199254740992.0
 
 
@@ -115,7 +117,7 @@ class BodyParams(NamedTuple):
     offset_y: np.ndarray
     grid_on: bool  # bodies or avoidance: the robots are binned every step
     reach: float  # the body grid's cell edge is at least this
-    cells: int  # at most this many cells per axis in the body grid
+    cells: int  # at most this many cells in the body grid
 
 
 # --------------------------------------------------------------------------- set-up (Python)
@@ -241,7 +243,7 @@ def make_body_params(config: Config, p: Params) -> tuple[Params, BodyParams]:
         offset_y=oy,
         grid_on=r > 0 or avoid > 0,
         reach=reach * (1.0 + 1e-9) + 1e-12,
-        cells=min(2048, math.isqrt(p.robots) + 1),
+        cells=min(MAX_BODY_CELLS, max(4096, 4 * p.robots)),
     )
     return p, bp
 
@@ -258,8 +260,12 @@ def _pair(sk: uint64, i: int, j: int, stream: int) -> float:
 
 @njit(inline="always", cache=True)
 def _wrap(a: float) -> float:
-    """An angle in [-pi, pi)."""
-    return (a + np.pi) % TWO_PI - np.pi
+    """An angle in [-pi, pi), for |a| < 3 pi (a heading plus or minus a turn): no fmod."""
+    if a >= np.pi:
+        return a - TWO_PI
+    if a < -np.pi:
+        return a + TWO_PI
+    return a
 
 
 # --------------------------------------------------------------------------- release
@@ -331,8 +337,12 @@ def bin_bodies(
     y0 = y.min()
     wx = x.max() - x0
     wy = y.max() - y0
-    nx = max(1, min(bp.cells, int(math.floor(wx / bp.reach))))
-    ny = max(1, min(bp.cells, int(math.floor(wy / bp.reach))))
+    nx = max(1, min(2048, int(math.floor(wx / bp.reach))))
+    ny = max(1, min(2048, int(math.floor(wy / bp.reach))))
+    if nx * ny > bp.cells:  # at most bp.cells cells: shrink both axes alike
+        f = np.sqrt(bp.cells / (nx * ny))
+        nx = max(1, int(nx * f))
+        ny = max(1, int(ny * f))
     sx = nx / wx if wx > 0 else 0.0
     sy = ny / wy if wy > 0 else 0.0
     geo[0] = x0
@@ -384,6 +394,28 @@ def _hear(
     loss = bp.loss_probability
     sd = bp.range_noise
     rng = p.invite_range
+    # With noise, only inviters whose true distance is within 2 cuts of the nearest kept
+    # one's can be measured nearest: the noise is drawn for those alone (the same result as
+    # drawing it for all, for a fraction of the cost).
+    reach2 = rng * rng
+    if sd > 0.0:
+        near2 = np.inf
+        for gy in range(max(0, cy - 1), min(nc, cy + 2)):
+            for gx in range(max(0, cx - 1), min(nc, cx + 2)):
+                c = gy * nc + gx
+                for q in range(start[c], start[c + 1]):
+                    j = items[q]
+                    dx = x[j] - x[i]
+                    dy = y[j] - y[i]
+                    d2 = dx * dx + dy * dy
+                    if d2 < near2 and not (
+                        loss > 0.0 and _pair(sk, i, j, STREAM_RADIO_LOSS) < loss
+                    ):
+                        near2 = d2
+        if near2 == np.inf:
+            return -1
+        reach = min(rng + NOISE_CUT * sd, np.sqrt(near2) + 2.0 * NOISE_CUT * sd)
+        reach2 = reach * reach
     best = -1
     best_d = rng * rng if sd <= 0.0 else rng
     best_true = 0.0
@@ -392,11 +424,13 @@ def _hear(
             c = gy * nc + gx
             for q in range(start[c], start[c + 1]):
                 j = items[q]
-                if loss > 0.0 and _pair(sk, i, j, STREAM_RADIO_LOSS) < loss:
-                    continue
                 dx = x[j] - x[i]
                 dy = y[j] - y[i]
                 d2 = dx * dx + dy * dy
+                if sd > 0.0 and d2 > reach2:
+                    continue  # cannot be measured nearest, nor within range
+                if loss > 0.0 and _pair(sk, i, j, STREAM_RADIO_LOSS) < loss:
+                    continue
                 if sd <= 0.0:
                     d = d2  # squared, as the kernel compares
                 else:
@@ -442,6 +476,7 @@ def _avoid_turn(
     hy = np.sin(h)
     reach = 2.0 * bp.radius + bp.avoidance_range
     best_d2 = reach * reach
+    best = -1
     side = 0.0
     for gy in range(max(0, cy - 1), min(ny, cy + 2)):
         for gx in range(max(0, cx - 1), min(nx, cx + 2)):
@@ -453,10 +488,12 @@ def _avoid_turn(
                 ex = x[j] - x[i]
                 ey = y[j] - y[i]
                 d2 = ex * ex + ey * ey
-                if d2 < best_d2 and ex * hx + ey * hy > 0.0:
+                ahead = ex * hx + ey * hy > 0.0
+                if ahead and (d2 < best_d2 or (d2 == best_d2 and j < best)):
                     best_d2 = d2
+                    best = j
                     side = hx * ey - hy * ex  # > 0: the body is on the left
-    if best_d2 >= reach * reach:
+    if best < 0:
         return 0.0
     turn = min(bp.max_turn, 0.5 * np.pi)
     return -turn if side > 0.0 else turn
@@ -620,7 +657,8 @@ def _sweep(
                     t = (-bb - np.sqrt(disc)) / a
                     if t < 0.0:
                         t = 0.0
-                if t < best or (t == best and hit[0] < 0):
+                # ties go to the lowest index, so the result does not depend on the grid
+                if t < best or (t == best and (hit[0] < 0 or j < hit[0])):
                     best = t
                     hit[0] = j
     return best
@@ -787,7 +825,7 @@ def initial(p: Params, bp: BodyParams, key: uint64) -> tuple:
         np.zeros(n),
         np.zeros(n),
         np.zeros(n, np.bool_),
-        np.zeros(bp.cells * bp.cells + 1 if bp.grid_on else 1, np.int32),
+        np.zeros(bp.cells + 1 if bp.grid_on else 1, np.int32),
         np.zeros(n, np.int32),
         np.zeros(6),
     )
