@@ -276,3 +276,21 @@ def test_runs_do_not_depend_on_the_body_grid():
         curves = np.zeros((4, 300))
         out.append(bodies.simulate_runs(p, bp._replace(cells=cells), 3, np.arange(4), curves))
     assert np.array_equal(out[0], out[1]) and np.array_equal(out[0], out[2])
+
+
+def test_reproduce_takes_two_scenarios_and_body_studies_sweep_body_readings(tmp_path):
+    from click.testing import CliRunner
+
+    from emoswarm.cli import main
+    from emoswarm.study.experiment import BODY_READINGS, READINGS, Study, readings_for
+
+    out = tmp_path / "study"
+    res = CliRunner().invoke(main, ["reproduce", "--scenarios", "bodies-a", "--out", str(out)])
+    assert res.exit_code == 2 and "--scenarios" in res.output and not out.exists()
+    assert readings_for(Study()) == READINGS
+    body = readings_for(Study(scenarios=("bodies-a", "bodies-b")))
+    assert {r.name for r in BODY_READINGS} <= {r.name for r in body}
+    assert "release-scatter-2" not in {r.name for r in body}  # 30 bodies do not fit in r = 2
+    for r in body:  # every reading of a body study can be placed and run
+        for s in ("bodies-a", "bodies-b"):
+            resolve(s, "hl", dict(r.overrides))
