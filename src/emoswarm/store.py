@@ -98,6 +98,7 @@ def save_record(record: Record, path: Path, meta: dict[str, Any]) -> None:
         **meta,
         "run": record.run,
         "prey_radius": record.prey_radius,
+        "body_radius": record.body_radius,
         "behaviours": list(BEHAVIOURS),
     }
 
@@ -125,7 +126,11 @@ def load_record(path: Path) -> RecordedRun:
         meta = json.loads(str(data["meta"]))
         arrays = {k: data[k] for k in data.files if k != "meta"}
     return RecordedRun(
-        run=int(meta["run"]), prey_radius=float(meta["prey_radius"]), meta=meta, **arrays
+        run=int(meta["run"]),
+        prey_radius=float(meta["prey_radius"]),
+        body_radius=float(meta.get("body_radius", 0.0)),
+        meta=meta,
+        **arrays,
     )
 
 

@@ -34,6 +34,7 @@ from emoswarm.study.experiment import (
     Study,
     StudyResult,
     check_study_dir,
+    readings_for,
     run_study,
     sensitivity_studies,
 )
@@ -394,7 +395,7 @@ def reproduce(
     progress: bool = True,
     threads: int | None = None,
     sensitivity_runs: int | None = None,
-    readings: Sequence[Reading] = READINGS,
+    readings: Sequence[Reading] | None = None,
     command: str = "emoswarm reproduce",
     on_cell_done: Callable[[str, str], None] | None = None,
 ) -> Reproduction:
@@ -402,8 +403,10 @@ def reproduce(
 
     ``out`` is claimed as the output folder of ``reproduce`` (:func:`emoswarm.outdir.claim`):
     locked while it runs, another command's folder refused unless ``force``, which empties it.
+    ``readings`` default to :func:`readings_for` the study (body studies add theirs).
     """
     out = Path(out)
+    readings = readings_for(study) if readings is None else readings
     check_outputs(study, out, force, sensitivity_runs, readings)
     with claim_folder(out, "reproduce", study.params(), force=force):
         return _reproduce(study, out, force, progress, threads, sensitivity_runs, readings,
