@@ -116,7 +116,7 @@ def test_release_is_a_packed_disc_around_each_point():
     r = run_batch(config, BUILTIN["rs"], 1, seed=0, record=1).records[0]
     x, y = r.x[0], r.y[0]
     assert min_gap_share(x, y, 0.35) <= 0  # no overlap at all at release
-    pts = np.asarray(config.release.points, dtype=float)
+    pts = np.asarray(config.release_points, dtype=float)
     for k, (px, py) in enumerate(pts):
         mine = slice(15 * k, 15 * (k + 1))
         d = np.hypot(x[mine] - px, y[mine] - py)

@@ -194,7 +194,7 @@ def check_bodies(config: Config) -> None:
             f"point reach {reach:.3g} from it, more than field.size = {size} (fewer robots per "
             "point, more release.points, or a smaller radius)"
         )
-    pts = np.asarray(config.release.points, dtype=np.float64).reshape(-1, 2)
+    pts = np.asarray(config.release_points, dtype=np.float64).reshape(-1, 2)
     used = np.flatnonzero(sizes > 0)
     if used.size > 1:
         from scipy.spatial import cKDTree
