@@ -33,9 +33,9 @@ def main() -> None:
 
 def _register() -> None:
     """Add every command module's commands; each module lists its own in ``COMMANDS``."""
-    from emoswarm.cli import reproduce, run, sweep, viewer
+    from emoswarm.cli import explore, reproduce, run, sweep, viewer
 
-    for module in (run, reproduce, viewer, sweep):
+    for module in (run, reproduce, viewer, sweep, explore):
         for command in module.COMMANDS:
             main.add_command(command)
 
