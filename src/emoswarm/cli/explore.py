@@ -34,7 +34,9 @@ def check_port(host: str, port: int) -> None:
                     f"--port {port}: port {port} on {host} is already in use by another "
                     "program; choose another with --port P"
                 ) from None
-            raise ConfigError(f"--host {host!r} --port {port}: cannot listen there ({exc})") from None
+            raise ConfigError(
+                f"--host {host!r} --port {port}: cannot listen there ({exc})"
+            ) from None
 
 
 @click.command()

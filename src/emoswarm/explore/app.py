@@ -78,7 +78,7 @@ class AppOptions:
 
 
 def _widget(c: Control, value: Any) -> pn.widgets.Widget:
-    kwargs: dict[str, Any] = {"name": c.label, "css_classes": [f"ctl-{c.css}"], "width": 300}
+    kwargs: dict[str, Any] = {"label": c.label, "css_classes": [f"ctl-{c.css}"], "width": 300}
     if c.kind in ("float", "int"):
         lo, hi = min(c.start, float(value)), max(c.end, float(value))
         if c.kind == "int":
@@ -150,22 +150,22 @@ class Explorer:
 
     def _build_controls(self) -> None:
         self.scenario_select = pn.widgets.Select(
-            name="scenario", options=self.scenarios, value=self.options.scenario,
+            label="scenario", options=self.scenarios, value=self.options.scenario,
             css_classes=["ctl-scenario"], width=300,
             description="a shipped scenario (or the file given); every key below starts from it",
         )  # fmt: skip
         self.preset_select = pn.widgets.Select(
-            name="start from heuristic", options=self.heuristics,
+            label="start from heuristic", options=self.heuristics,
             value=next(h for h in self.heuristics
                        if resolve_heuristic(h).name == self.heuristic.name),
             css_classes=["ctl-preset"], width=300,
             description="fills the heuristic's keys below from a built-in (or the file given)",
         )  # fmt: skip
         self.seed_input = pn.widgets.IntInput(
-            name="seed", value=self.options.seed, start=0, css_classes=["ctl-seed"], width=140
+            label="seed", value=self.options.seed, start=0, css_classes=["ctl-seed"], width=140
         )
         self.run_input = pn.widgets.IntInput(
-            name="run shown", value=self.options.run, start=0, css_classes=["ctl-run"], width=140
+            label="run shown", value=self.options.run, start=0, css_classes=["ctl-run"], width=140
         )
         self.scenario_select.param.watch(self._scenario_changed, "value")
         self.preset_select.param.watch(self._preset_changed, "value")
@@ -185,7 +185,7 @@ class Explorer:
                 boxes = []
                 for s in STATES:
                     box = pn.widgets.Checkbox(
-                        name=s, value=s in c.default, css_classes=[f"ctl-state-{s}"]
+                        label=s, value=s in c.default, css_classes=[f"ctl-state-{s}"]
                     )
                     box.param.watch(self._heuristic_edited, "value")
                     self.state_boxes[s] = box
@@ -440,10 +440,10 @@ class Explorer:
     # ------------------------------------------------------------------ the swarm
 
     def _build_swarm(self) -> None:
-        self.swarm = pn.pane.HTML("", sizing_mode="stretch_width", height=1000)
-        self.reset_button = pn.widgets.Button(name="Reset", css_classes=["ctl-reset"], width=90)
+        self.swarm = pn.pane.HTML("", width=640, height=1000)
+        self.reset_button = pn.widgets.Button(label="Reset", css_classes=["ctl-reset"], width=90)
         self.reset_button.on_click(self._reset_swarm)
-        self.swarm_note = pn.pane.HTML("", sizing_mode="stretch_width")
+        self.swarm_note = pn.pane.HTML("", width=520)
         self.swarm_box = pn.Column(
             pn.pane.HTML("<h2>The swarm</h2>"),
             pn.Row(self.reset_button, self.swarm_note),
@@ -483,18 +483,26 @@ class Explorer:
     def _build_export(self) -> None:
         def download(label: str, filename: str, make: Callable[[], Any]) -> Any:
             return pn.widgets.FileDownload(
-                callback=make, filename=filename, label=label, button_type="default",
+                callback=make, filename=filename, label=label,
                 css_classes=[f"export-{filename.replace('.', '-')}"], width=200,
             )  # fmt: skip
 
         self.exports = pn.Column(
-            pn.pane.HTML("<h2>Export</h2><p>the last settings accepted; the run table holds "
-                         "every run the figures rest on</p>"),  # fmt: skip
+            pn.pane.HTML(
+                "<h2>Export</h2><p>the last settings accepted; the run table holds "
+                "every run the figures rest on</p>"
+            ),  # fmt: skip
             pn.Row(
-                download("scenario TOML", "scenario.toml",
-                         lambda: io.BytesIO(scenario_toml(self.config).encode())),
-                download("heuristic TOML", "heuristic.toml",
-                         lambda: io.BytesIO(heuristic_toml(self.heuristic).encode())),
+                download(
+                    "scenario TOML",
+                    "scenario.toml",
+                    lambda: io.BytesIO(scenario_toml(self.config).encode()),
+                ),
+                download(
+                    "heuristic TOML",
+                    "heuristic.toml",
+                    lambda: io.BytesIO(heuristic_toml(self.heuristic).encode()),
+                ),
                 download("run table (Parquet)", "runs.parquet", self._export_table),
                 download("this run (replay HTML)", "replay.html", self._export_replay),
             ),  # fmt: skip
@@ -515,9 +523,7 @@ class Explorer:
     def poll(self) -> None:
         """Show the worker's newest figures; simulate the swarm's run once changes settle."""
         snap = self.worker.latest()
-        if snap is not None and (
-            snap is not self._shown
-        ):
+        if snap is not None and (snap is not self._shown):
             self._shown = snap
             self._show_snapshot(snap)
         if self._swarm_due is not None and time.perf_counter() >= self._swarm_due:
@@ -534,12 +540,12 @@ class Explorer:
             "rs, rsii and hl on the same runs.</p>",
             sizing_mode="stretch_width",
         )
-        page = pn.Column(
-            header,
-            pn.Row(self.controls, pn.Column(self.stats, self.exports, self.swarm_box,
-                                            sizing_mode="stretch_width")),  # fmt: skip
-            sizing_mode="stretch_width",
+        main = pn.FlexBox(
+            pn.Column(self.stats, self.exports, width=660),
+            pn.Column(self.swarm_box, width=660),
+            flex_wrap="wrap",
         )
+        page = pn.Column(header, pn.Row(self.controls, main), sizing_mode="stretch_width")
         if pn.state.curdoc is not None:
             pn.state.add_periodic_callback(self.poll, period=POLL_MS)
             pn.state.on_session_destroyed(lambda ctx: self.worker.close())

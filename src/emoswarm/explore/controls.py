@@ -29,6 +29,7 @@ __all__ = [
     "Control",
     "Validated",
     "config_controls",
+    "controls_for",
     "config_values",
     "format_text",
     "heuristic_controls",
@@ -140,14 +141,17 @@ def _control(key: str, section: str, name: str, info: Any, default: Any) -> Cont
     return Control(key, section, label, "text", description, default)
 
 
-def _walk(model: type[BaseModel], instance: BaseModel, prefix: str, section: str) -> list[Control]:
+def controls_for(
+    model: type[BaseModel], instance: BaseModel, prefix: str = "", section: str = ""
+) -> list[Control]:
+    """The controls of any pydantic model's fields, nested models walked into sections."""
     out: list[Control] = []
     for name, info in model.model_fields.items():
         value = getattr(instance, name)
         key = f"{prefix}{name}"
         sub = _submodel(info.annotation)
         if sub is not None:
-            out += _walk(sub, value, f"{key}.", name)
+            out += controls_for(sub, value, f"{key}.", name)
         else:
             out.append(_control(key, section, name, info, value))
     return out
@@ -155,12 +159,12 @@ def _walk(model: type[BaseModel], instance: BaseModel, prefix: str, section: str
 
 def config_controls(config: Config | None = None) -> list[Control]:
     """Every key of the configuration schema, with the given configuration's values as defaults."""
-    return _walk(Config, config if config is not None else Config(), "", "scenario")
+    return controls_for(Config, config if config is not None else Config(), "", "scenario")
 
 
 def heuristic_controls(heuristic: Heuristic) -> list[Control]:
     """Every key of the heuristic schema (its name, states, thresholds, boundary)."""
-    return _walk(Heuristic, heuristic, "", "heuristic")
+    return controls_for(Heuristic, heuristic, "", "heuristic")
 
 
 def format_text(value: Any) -> str:
@@ -291,4 +295,3 @@ def validate(config_vals: dict[str, Any], heuristic_vals: dict[str, Any]) -> Val
     if errors:
         return Validated(None, None, errors)
     return Validated(config, heuristic, {})
-

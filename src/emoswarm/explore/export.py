@@ -19,7 +19,14 @@ from emoswarm.heuristics import Heuristic
 from emoswarm.viewer import Replay, render_html
 from emoswarm.viewer.replay import from_simulation
 
-__all__ = ["heuristic_toml", "replay", "replay_page", "scenario_toml", "table_parquet"]
+__all__ = [
+    "heuristic_toml",
+    "iframe",
+    "replay",
+    "replay_page",
+    "scenario_toml",
+    "table_parquet",
+]
 
 
 def scenario_toml(config: Config) -> str:
