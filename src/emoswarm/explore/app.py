@@ -484,7 +484,7 @@ class Explorer:
         def download(label: str, filename: str, make: Callable[[], Any]) -> Any:
             return pn.widgets.FileDownload(
                 callback=make, filename=filename, label=label,
-                css_classes=[f"export-{filename.replace('.', '-')}"], width=200,
+                css_classes=[f"export-{filename.replace('.', '-')}"], width=150,
             )  # fmt: skip
 
         self.exports = pn.Column(
@@ -503,8 +503,8 @@ class Explorer:
                     "heuristic.toml",
                     lambda: io.BytesIO(heuristic_toml(self.heuristic).encode()),
                 ),
-                download("run table (Parquet)", "runs.parquet", self._export_table),
-                download("this run (replay HTML)", "replay.html", self._export_replay),
+                download("run table Parquet", "runs.parquet", self._export_table),
+                download("replay HTML", "replay.html", self._export_replay),
             ),  # fmt: skip
         )
 

@@ -1,0 +1,248 @@
+"""``emoswarm explore`` in a real browser: the app served on a free port, Debian's chromium
+driven by Playwright.
+
+The server runs as a process of its own (``emoswarm explore --no-open``), started by the
+fixture and stopped by it with Ctrl-C (SIGINT), which must end it cleanly. Skipped, with the
+reason in pytest's summary, only where no chromium can be found (``make test`` installs it
+when it can). Screenshots go to ``test-artifacts/explore/``; with
+``EMOSWARM_UPDATE_SCREENSHOTS=1`` the app's screenshot also replaces
+``docs/figures/explore.png``, the one in the README.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+from urllib.parse import urlparse
+
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+
+from emoswarm import simulate
+from emoswarm.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+ARTIFACTS = ROOT / "test-artifacts" / "explore"
+RUNS = 24
+STEPS = 300
+ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+CLI = [sys.executable, "-c", "from emoswarm.cli import main; main()"]
+
+
+def _chromium() -> str | None:
+    for candidate in (os.environ.get("EMOSWARM_CHROMIUM"), "/usr/bin/chromium"):
+        if candidate and Path(candidate).is_file():
+            return candidate
+    return shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _until(what: str, check, timeout_s: float = 180.0, every_s: float = 0.1):
+    t0 = time.monotonic()
+    last = None
+    while time.monotonic() - t0 < timeout_s:
+        last = check()
+        if last:
+            return last
+        time.sleep(every_s)
+    raise AssertionError(f"timed out waiting for {what} (last: {last!r})")
+
+
+@pytest.fixture(scope="module")
+def server():
+    port = _free_port()
+    proc = subprocess.Popen(
+        [*CLI, "explore", "paper-a", "--no-open", "--port", str(port), "--runs", str(RUNS),
+         "--set", f"steps={STEPS}"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    url = f"http://127.0.0.1:{port}/"
+
+    def up():
+        if proc.poll() is not None:
+            raise AssertionError(f"the server ended early: {proc.communicate()[0]}")
+        try:
+            with urllib.request.urlopen(url, timeout=5) as r:
+                return r.status == 200
+        except OSError:
+            return False
+
+    try:
+        _until("the server", up, timeout_s=240, every_s=0.5)
+        yield port, proc
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)  # Ctrl-C
+        try:
+            out, _ = proc.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, _ = proc.communicate()
+            raise AssertionError(f"Ctrl-C did not stop the server:\n{out}") from None
+    assert proc.returncode == 0, out
+    assert "emoswarm explore: stopped" in out
+
+
+@pytest.fixture(scope="module")
+def browser():
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError as exc:  # pragma: no cover - playwright is a dev dependency
+        pytest.skip(f"browser test skipped: playwright is not installed ({exc})")
+    exe = _chromium()
+    if exe is None:
+        pytest.skip(
+            "browser test skipped: no chromium found (/usr/bin/chromium, $EMOSWARM_CHROMIUM or "
+            "PATH); install it with `sudo apt-get install chromium` or run scripts/ensure-browser.sh"
+        )
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=exe, args=ARGS)
+        yield b
+        b.close()
+
+
+def _cell(page, heuristic: str, field: str) -> float:
+    loc = page.locator(f'tr[data-heuristic="{heuristic}"] td[data-field="{field}"]')
+    return float(loc.get_attribute("data-value"))
+
+
+def _done(page) -> bool:
+    note = page.locator(".stats-note")
+    return note.count() == 1 and note.get_attribute("data-done") == "true"
+
+
+def _generation(page) -> int:
+    return int(page.locator(".stats-note").get_attribute("data-generation") or 0)
+
+
+def _set_number(page, key: str, value: str) -> None:
+    box = page.locator(f".ctl-{key} input")
+    box.fill(value)
+    box.press("Enter")
+
+
+def test_explore_in_a_real_browser(server, browser, tmp_path):
+    port, _ = server
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    context = browser.new_context(accept_downloads=True, viewport={"width": 1720, "height": 1250})
+    page = context.new_page()
+    requests: list[str] = []
+    errors: list[str] = []
+    page.on("request", lambda r: requests.append(r.url))
+    page.on("websocket", lambda ws: requests.append(ws.url))
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.goto(f"http://127.0.0.1:{port}/")
+    _until("the first figures", lambda: _done(page))
+    first = _generation(page)
+
+    # Move the invite-range control: the figures follow and equal emoswarm.simulate's.
+    expected = {
+        h: simulate("paper-a", h, runs=RUNS, seed=0, steps=STEPS, invite__range=10.0)
+        for h in ("hl", "rs", "rsii")
+    }
+    before = _cell(page, "hl", "removed_mean")
+    want = float(expected["hl"].removed_pct.to_numpy().mean())
+    assert want != before  # the change must show
+    _set_number(page, "invite-range", "10")
+    _until("figures of the new range", lambda: _generation(page) > first and _done(page))
+    for h, table in expected.items():
+        pct = table.removed_pct.to_numpy()
+        assert _cell(page, h, "removed_mean") == pytest.approx(float(pct.mean()), abs=1e-12)
+        assert _cell(page, h, "reaching_half") == int((pct >= 50).sum())
+        assert _cell(page, h, "runs") == RUNS
+        assert _cell(page, h, "nu_median") == pytest.approx(float(table.nu.median()))
+    assert f"rest on {RUNS} of {RUNS} runs of hl" in page.locator(".stats-note").text_content()
+
+    # The swarm: the run of the new settings; play advances the step and redraws the field.
+    _until("the swarm of the new settings",
+           lambda: int(page.locator("iframe.swarm").get_attribute("data-generation")) >= 2)  # fmt: skip
+    swarm = page.frame_locator("iframe.swarm")
+    swarm.locator("body[data-ready=true]").wait_for(timeout=30_000)
+    assert swarm.locator("#step").text_content() == f"step 0 / {STEPS}"
+    field = swarm.locator("#panel-0 canvas.field")
+    canvas0 = field.evaluate("c => c.toDataURL()")
+    swarm.locator("#play").click()
+    _until("the step counter", lambda: int(swarm.locator("#step").get_attribute("data-step")) >= 20)
+    assert field.evaluate("c => c.toDataURL()") != canvas0
+    page.screenshot(path=str(ARTIFACTS / "explore.png"))
+    if os.environ.get("EMOSWARM_UPDATE_SCREENSHOTS") == "1":
+        shutil.copy(ARTIFACTS / "explore.png", ROOT / "docs" / "figures" / "explore.png")
+    page.locator(".ctl-reset button").click()
+    _until("reset to step 0", lambda: swarm.locator("#step").get_attribute("data-step") == "0")
+
+    # Export the settings and the run table; `emoswarm run` on the files gives the same runs.
+    files = {}
+    for name in ("scenario.toml", "heuristic.toml", "runs.parquet", "replay.html"):
+        with page.expect_download() as info:
+            page.locator(f".export-{name.replace('.', '-')} button").click()
+        files[name] = tmp_path / name
+        info.value.save_as(files[name])
+    app_table = pd.read_parquet(files["runs.parquet"])
+    assert len(app_table) == 3 * RUNS and set(app_table.heuristic) == {"hl", "rs", "rsii"}
+    out = tmp_path / "run"
+    res = CliRunner().invoke(
+        main,
+        ["run", str(files["scenario.toml"]), "-H", str(files["heuristic.toml"]), "-n", "6",
+         "--out", str(out), "--no-progress"],
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    ran = pd.read_parquet(out / "runs.parquet")
+    mine = app_table[app_table.heuristic == "hl"].head(6).reset_index(drop=True)
+    pd.testing.assert_series_equal(ran.removed_pct, mine.removed_pct)
+    pd.testing.assert_series_equal(ran.nu, mine.nu)
+    assert "emoswarm-data" in files["replay.html"].read_text(encoding="utf-8")
+
+    # A refused value shows its message beside its control; the figures stay.
+    settled = _generation(page)
+    _set_number(page, "invite-range", "-5")
+    message = page.locator('.error[data-key="invite.range"]')
+    message.wait_for(timeout=30_000)
+    assert "greater than or equal to 0" in message.text_content()
+    assert "refused value" in page.locator(".stats-note").text_content()
+    page.screenshot(path=str(ARTIFACTS / "explore-refused.png"))
+    _set_number(page, "invite-range", "10")
+    _until(
+        "the message to go", lambda: page.locator('.error[data-key="invite.range"]').count() == 0
+    )
+    assert _generation(page) >= settled
+
+    # Nothing left this machine.
+    hosts = {urlparse(u).hostname for u in requests if not u.startswith(("about:", "data:"))}
+    hosts |= {urlparse(u[5:]).hostname for u in requests if u.startswith("blob:")}
+    hosts.discard(None)
+    assert hosts == {"127.0.0.1"}, sorted(u for u in requests if "127.0.0.1" not in u)
+    assert errors == []
+    context.close()
+
+
+def test_a_port_in_use_is_refused_with_exit_status_2(server):
+    port, _ = server
+    res = subprocess.run(
+        [*CLI, "explore", "--no-open", "--port", str(port)],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert res.returncode == 2, res.stderr
+    assert f"port {port} on 127.0.0.1 is already in use" in res.stderr
+    assert "serving" not in res.stdout
