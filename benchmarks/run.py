@@ -7,6 +7,7 @@
 3. Scale: one field of N = 1e3 .. 1e6 robots at the paper's densities (benchmarks/scale.py),
    ns per robot-step, wall time and state memory per robot from peak RSS, each N in a fresh
    process; a log-log plot in benchmarks/scaling.png.
+4. The live app (benchmarks/explore.py): change to figures for 500 runs, swarm frame rate.
 
 Every figure is measured in this run; times are medians of ``--repeats`` (the floor and the
 study interleaved), and the figures that matter are ratios. ``--quick`` shrinks everything
@@ -365,7 +366,11 @@ def main() -> None:
     sizes = [1000, 10_000] if q else [1000, 10_000, 100_000, 1_000_000]
     scale = bench_scale(sizes, 300 if q else 1500, "hl", args.scale_threads)
     plot_scale(scale, HERE / "scaling.png")
-    text = report(m, floor, mesa, scale, q)
+    print("4. explore ...", flush=True)
+    import explore  # benchmarks/explore.py: the live app's change-to-figures time and frame rate
+
+    app = explore.bench(quick=q, repeats=1 if q else args.repeats)
+    text = report(m, floor, mesa, scale, q) + "\n" + "\n".join(explore.report(app))
     args.out.write_text(text, encoding="utf-8")
     print(text)
 

@@ -88,15 +88,18 @@ def explore(
     check_port(host, port)
 
     from emoswarm.explore.app import AppOptions, make_server, scenario_path
+    from emoswarm.explore.compute import process_pool
 
     options = AppOptions(
         scenario=scenario_path(scenario), heuristic=heuristic, runs=runs, seed=seed, run=run,
         overrides=overrides,
     )  # fmt: skip
+    pool = process_pool()
     try:
-        server = make_server(options, port, host, show=not no_open)
+        server = make_server(options, port, host, show=not no_open, pool=pool)
         server.start()
     except OSError as exc:  # lost a race for the port after the check
+        pool.shutdown(cancel_futures=True)
         raise ConfigError(f"--port {port}: cannot listen on {host}:{port} ({exc})") from None
     shown = "localhost" if host in ("0.0.0.0", "::") else host
     click.echo(f"emoswarm explore: serving on http://{shown}:{port}/  (Ctrl-C stops it)")
@@ -114,6 +117,7 @@ def explore(
         pass
     finally:
         server.stop()
+        pool.shutdown(wait=True, cancel_futures=True)
         click.echo("emoswarm explore: stopped")
 
 

@@ -18,6 +18,7 @@ import io
 import math
 import time
 from collections.abc import Callable
+from concurrent.futures import Executor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -122,7 +123,7 @@ def _ci(ci: tuple[float, float], digits: int = 1) -> str:
 class Explorer:
     """One session of the app: the settings, their controls, the swarm and the statistics."""
 
-    def __init__(self, options: AppOptions) -> None:
+    def __init__(self, options: AppOptions, pool: Executor | None = None) -> None:
         self.options = options
         self._loading = False
         self.scenarios = list(list_scenarios())
@@ -134,7 +135,7 @@ class Explorer:
         config, heuristic = resolve(options.scenario, options.heuristic, options.overrides)
         self.config: Config = config
         self.heuristic: Heuristic = heuristic
-        self.worker = StatsWorker(options.runs)
+        self.worker = StatsWorker(options.runs, pool=pool)
         self._shown: Snapshot | None = None
         self._swarm_due: float | None = 0.0
         self._swarm_generation = 0
@@ -552,11 +553,17 @@ class Explorer:
         return page
 
 
-def make_server(options: AppOptions, port: int, host: str, show: bool) -> Any:
-    """A Panel server of the app, not yet started (``server.start()``, then its io_loop)."""
+def make_server(
+    options: AppOptions, port: int, host: str, show: bool, pool: Executor | None = None
+) -> Any:
+    """A Panel server of the app, not yet started (``server.start()``, then its io_loop).
+
+    ``pool`` computes every session's runs (:func:`emoswarm.explore.compute.process_pool`);
+    without it each session computes in its worker thread.
+    """
 
     def session() -> pn.viewable.Viewable:
-        return Explorer(options).view()
+        return Explorer(options, pool).view()
 
     origins = [f"{host}:{port}"] + ([f"localhost:{port}"] if host == "127.0.0.1" else [])
     return pn.serve(

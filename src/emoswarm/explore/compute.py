@@ -10,7 +10,9 @@ current heuristic; one equal to the current heuristic is not run twice.
 
 A :class:`StatsWorker` owns one background thread. :meth:`StatsWorker.submit` starts a new
 computation and cancels the one in progress: the runs are computed in chunks, and a
-computation whose generation is no longer the newest stops at the next chunk. Each chunk
+computation whose generation is no longer the newest stops at the next chunk. The app has
+the chunks computed in a process of its own (:func:`process_pool`): the engine's kernels
+hold the GIL while they run, and the page's server must stay free to answer. Each chunk
 publishes a :class:`Snapshot` (partial figures, saying how many runs they rest on), which the
 app polls; nothing here touches the page. A run's row depends only on (configuration,
 heuristic, seed, run index), so partial and final figures are those of ``emoswarm.simulate``
@@ -19,11 +21,13 @@ on the same runs.
 
 from __future__ import annotations
 
+import multiprocessing
+import signal
 import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -39,8 +43,10 @@ __all__ = [
     "Snapshot",
     "StatsWorker",
     "cell_figures",
+    "chunk_table",
     "compute",
     "plan",
+    "process_pool",
 ]
 
 #: The built-in heuristics every change is compared with, in this order.
@@ -155,13 +161,16 @@ def compute(
     generation: int = 0,
     chunk: int = CHUNK,
     started: float | None = None,
+    run_chunk: Callable[[Config, Heuristic, int, int, int], pd.DataFrame] | None = None,
 ) -> Snapshot:
     """Compute the figures of :func:`plan`'s heuristics, publishing after every chunk.
 
     Returns the last snapshot: complete, or as far as it got when ``cancelled()`` turned true.
     ``started`` (``time.perf_counter()`` at the change; default now) is what the snapshot's
-    timings count from.
+    timings count from. ``run_chunk(config, heuristic, first, stop, seed)`` computes the run
+    table of runs ``first .. stop - 1`` (default: :func:`chunk_table` in this process).
     """
+    run_chunk = chunk_table if run_chunk is None else run_chunk
     t0 = time.perf_counter() if started is None else started
     snap = Snapshot(generation, config, heuristic, seed, runs, started=t0)
     for h in plan(heuristic):
@@ -169,8 +178,7 @@ def compute(
         for start in range(0, runs, chunk):
             if cancelled():
                 return snap
-            idx = range(start, min(runs, start + chunk))
-            parts.append(simulate_result(config, h, idx, seed).table)
+            parts.append(run_chunk(config, h, start, min(runs, start + chunk), seed))
             table = pd.concat(parts, ignore_index=True)
             snap.tables[h.name] = table
             complete = len(table) == runs
@@ -184,12 +192,44 @@ def compute(
     return snap
 
 
-class StatsWorker:
-    """One background thread computing the newest submitted settings; older ones are cancelled."""
+def chunk_table(config: Config, heuristic: Heuristic, first: int, stop: int, seed: int):
+    """The run table of runs ``first .. stop - 1`` (what ``emoswarm.simulate`` gives for them)."""
+    return simulate_result(config, heuristic, range(first, stop), seed).table
 
-    def __init__(self, runs: int, chunk: int = CHUNK) -> None:
+
+def _quiet() -> None:
+    # A worker process leaves Ctrl-C to the app, which shuts it down.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _warm() -> None:
+    chunk_table(Config(steps=10), BUILTIN["hl"], 0, 1, 0)
+
+
+def process_pool() -> ProcessPoolExecutor:
+    """A pool of one fresh process for the runs, warmed up (Numba's compiled kernels loaded).
+
+    The engine's kernels hold the GIL while they run; in a process of their own they leave
+    the app's server thread free to answer the page while 500 runs compute.
+    """
+    pool = ProcessPoolExecutor(
+        max_workers=1, mp_context=multiprocessing.get_context("spawn"), initializer=_quiet
+    )
+    pool.submit(_warm)
+    return pool
+
+
+class StatsWorker:
+    """One background thread computing the newest submitted settings; older ones are cancelled.
+
+    With ``pool`` (a :class:`concurrent.futures.Executor`, e.g. :func:`process_pool`) the
+    chunks of runs are computed there, one at a time; without it, in the worker's thread.
+    """
+
+    def __init__(self, runs: int, chunk: int = CHUNK, pool: Executor | None = None) -> None:
         self.runs = runs
         self.chunk = chunk
+        self.pool = pool
         self._lock = threading.Lock()
         self._wake = threading.Condition(self._lock)
         self._job: tuple[int, Config, Heuristic, int, float] | None = None
@@ -229,6 +269,11 @@ class StatsWorker:
             if snap.generation == self._generation:
                 self._latest = copy
 
+    def _run_chunk(self, config, heuristic, first, stop, seed) -> pd.DataFrame:
+        if self.pool is None:
+            return chunk_table(config, heuristic, first, stop, seed)
+        return self.pool.submit(chunk_table, config, heuristic, first, stop, seed).result()
+
     def _loop(self) -> None:
         while True:
             with self._lock:
@@ -243,28 +288,8 @@ class StatsWorker:
                     config, heuristic, self.runs, seed, self._publish,
                     cancelled=lambda g=generation: g != self._generation,
                     generation=generation, chunk=self.chunk, started=started,
+                    run_chunk=self._run_chunk,
                 )  # fmt: skip
             except Exception as exc:  # noqa: BLE001 - shown in the page, never a dead thread
                 snap = Snapshot(generation, config, heuristic, seed, self.runs, error=str(exc))
                 self._publish(snap)
-
-
-def summary_rows(snap: Snapshot) -> list[dict[str, Any]]:
-    """The snapshot's figures as rows (for the page's table and for tests)."""
-    rows = []
-    for name, c in snap.cells.items():
-        rows.append(
-            {
-                "heuristic": name,
-                "runs": c.runs,
-                "planned": c.planned,
-                "reaching_half": c.reaching_half,
-                "reaching_half_ci": c.reaching_half_ci,
-                "removed_mean": c.removed_mean,
-                "removed_mean_ci": c.removed_mean_ci,
-                "nu_median": c.nu_median,
-                "nu_median_ci": c.nu_median_ci,
-                "no_invite_runs": c.no_invite_runs,
-            }
-        )
-    return rows
