@@ -30,7 +30,6 @@ import statistics
 import subprocess
 import sys
 import time
-import urllib.request
 from pathlib import Path
 
 from emoswarm.config import load_scenario
@@ -128,15 +127,15 @@ def frame_rate(runs: int, seconds: float = 3.0, steps: int | None = None) -> dic
     args = [*CLI, "explore", "paper-a", "--no-open", "--port", str(port), "--runs", str(runs)]
     if steps is not None:
         args += ["--set", f"steps={steps}"]
-    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
         url = f"http://127.0.0.1:{port}/"
-        for _ in range(600):
-            try:
-                with urllib.request.urlopen(url, timeout=5):
-                    break
-            except OSError:
-                time.sleep(0.5)
+        # Wait for the address to be printed (probing it with requests would open sessions).
+        for line in proc.stdout:
+            if "serving on" in line:
+                break
+        else:
+            raise RuntimeError("emoswarm explore ended before serving")
         with sync_playwright() as p:
             browser = p.chromium.launch(
                 executable_path=exe, args=["--headless", "--no-sandbox", "--disable-gpu"]

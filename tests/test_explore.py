@@ -216,6 +216,7 @@ def test_a_session_driven_from_python_follows_changes_and_shows_refusals():
     app = Explorer(AppOptions(runs=12, overrides={"steps": 150}))
     try:
         app.view()
+        app.start()
 
         def settle():
             t0 = time.monotonic()

@@ -17,8 +17,8 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
-import urllib.request
 from pathlib import Path
 from urllib.parse import urlparse
 
@@ -78,29 +78,37 @@ def server():
          "--set", f"steps={STEPS}"],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
-    url = f"http://127.0.0.1:{port}/"
+    lines: list[str] = []
+
+    def read() -> None:
+        for line in proc.stdout:
+            lines.append(line)
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
 
     def up():
+        # The address is printed once the server listens. (Probing it with requests would
+        # open sessions; under load each can take seconds to build.)
         if proc.poll() is not None:
-            raise AssertionError(f"the server ended early: {proc.communicate()[0]}")
-        try:
-            with urllib.request.urlopen(url, timeout=5) as r:
-                return r.status == 200
-        except OSError:
-            return False
+            reader.join(timeout=5)
+            raise AssertionError(f"the server ended early: {''.join(lines)}")
+        return any("serving on http://127.0.0.1" in line for line in lines)
 
     try:
-        _until("the server", up, timeout_s=240, every_s=0.5)
+        _until("the server", up, timeout_s=240, every_s=0.2)
         yield port, proc
     finally:
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)  # Ctrl-C
         try:
-            out, _ = proc.communicate(timeout=60)
+            proc.wait(timeout=60)
         except subprocess.TimeoutExpired:
             proc.kill()
-            out, _ = proc.communicate()
-            raise AssertionError(f"Ctrl-C did not stop the server:\n{out}") from None
+            proc.wait()
+            raise AssertionError(f"Ctrl-C did not stop the server:\n{''.join(lines)}") from None
+        reader.join(timeout=10)
+    out = "".join(lines)
     assert proc.returncode == 0, out
     assert "emoswarm explore: stopped" in out
 

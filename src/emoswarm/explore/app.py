@@ -3,8 +3,8 @@
 Built on Panel (Bokeh's server, Tornado underneath), which ships every script, style sheet and
 font it serves in its own package: the page loads nothing from outside the machine. The app
 only assembles views. The controls come from :mod:`emoswarm.explore.controls`, the
-statistics from :class:`emoswarm.explore.compute.StatsWorker` (a background thread, polled
-here), the swarm is the replay page of :mod:`emoswarm.viewer` for the current run, shown in an
+statistics from :class:`emoswarm.explore.compute.StatsWorker` (a background thread that has
+the runs computed in a process of its own; polled here), the swarm is the replay page of :mod:`emoswarm.viewer` for the current run, shown in an
 ``<iframe srcdoc>`` and animated in the browser (play, pause, step, scrub, speed), and the
 exports come from :mod:`emoswarm.explore.export`.
 
@@ -137,7 +137,7 @@ class Explorer:
         self.heuristic: Heuristic = heuristic
         self.worker = StatsWorker(options.runs, pool=pool)
         self._shown: Snapshot | None = None
-        self._swarm_due: float | None = 0.0
+        self._swarm_due: float | None = None
         self._swarm_generation = 0
         self._replay: Replay | None = None
         self._page = ""
@@ -531,9 +531,15 @@ class Explorer:
             self._swarm_due = None
             self._rebuild_swarm()
 
-    def view(self) -> pn.viewable.Viewable:
-        """The page; starts the first computation and the polling of this session."""
+    def start(self) -> None:
+        """Start the first computation and the swarm (once the page is there to show them)."""
         self.worker.submit(self.config, self.heuristic, int(self.seed_input.value))
+        self._swarm_due = time.perf_counter()
+
+    def view(self) -> pn.viewable.Viewable:
+        """The page. Served, it starts computing once the browser has loaded it (a request
+        that never opens the page, such as a probe of the address, costs no runs) and stops
+        when the session ends; outside a server, call :meth:`start` and :meth:`poll`."""
         header = pn.pane.HTML(
             "<h1>emoswarm explore</h1><p>Every option is a control (from the configuration "
             "and heuristic schemas); each change recomputes the statistics of "
@@ -547,7 +553,8 @@ class Explorer:
             flex_wrap="wrap",
         )
         page = pn.Column(header, pn.Row(self.controls, main), sizing_mode="stretch_width")
-        if pn.state.curdoc is not None:
+        if pn.state.curdoc is not None and pn.state.curdoc.session_context is not None:
+            pn.state.onload(self.start)
             pn.state.add_periodic_callback(self.poll, period=POLL_MS)
             pn.state.on_session_destroyed(lambda ctx: self.worker.close())
         return page
