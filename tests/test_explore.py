@@ -253,3 +253,24 @@ def test_a_session_driven_from_python_follows_changes_and_shows_refusals():
         assert isinstance(app.config, Config)
     finally:
         app.worker.close()
+
+
+def test_the_command_refuses_a_port_in_use_and_bad_input_with_exit_status_2():
+    import socket
+
+    from click.testing import CliRunner
+
+    from emoswarm.cli import main
+
+    with socket.socket() as held:
+        held.bind(("127.0.0.1", 0))
+        held.listen()
+        port = held.getsockname()[1]
+        res = CliRunner().invoke(main, ["explore", "--no-open", "--port", str(port)])
+        assert res.exit_code == 2
+        assert f"port {port} on 127.0.0.1 is already in use" in res.output
+        assert "serving" not in res.output
+    res = CliRunner().invoke(main, ["explore", "--no-open", "--set", "invite.range=-1"])
+    assert res.exit_code == 2 and "invite.range" in res.output
+    res = CliRunner().invoke(main, ["explore", "no-such-scenario", "--no-open"])
+    assert res.exit_code == 2 and "no-such-scenario" in res.output
