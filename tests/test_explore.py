@@ -248,6 +248,11 @@ def test_a_session_driven_from_python_follows_changes_and_shows_refusals():
         app.state_boxes["HH-LH"].value = True
         assert app.heuristic.name == "hl-edited"
         assert app.heuristic.invite_states == frozenset({"HL-LH", "HH-LH"})
+        # A built-in's name on another rule is refused beside the name.
+        app.heuristic_widgets["name"].value = "rs"
+        assert "name of a built-in" in app.error_panes["heuristic.name"].object
+        app.heuristic_widgets["name"].value = "lonely"
+        assert app.heuristic.name == "lonely" and not app.error_panes["heuristic.name"].visible
         app.preset_select.value = "rsii"
         assert app.heuristic == BUILTIN["rsii"]
         assert isinstance(app.config, Config)

@@ -28,9 +28,10 @@ from bokeh.models import ColumnDataSource, Span
 from bokeh.plotting import figure
 
 from emoswarm.config import Config, ConfigError, list_scenarios, load_scenario
-from emoswarm.explore.compute import COMPARED, Snapshot, StatsWorker
+from emoswarm.explore.compute import COMPARED, Snapshot, StatsWorker, same_rule
 from emoswarm.explore.controls import (
     Control,
+    Validated,
     config_controls,
     format_text,
     heuristic_controls,
@@ -317,6 +318,12 @@ class Explorer:
         if self._loading:
             return
         result = validate(self._config_values(), self._heuristic_values())
+        h = result.heuristic
+        if h is not None and h.name in COMPARED and not same_rule(h, BUILTIN[h.name]):
+            # Its runs would be told apart from the built-in's by name alone.
+            result = Validated(None, None, {"heuristic.name": (
+                f"{h.name!r} is the name of a built-in heuristic with another rule; "
+                "choose another name")})  # fmt: skip
         self._show_errors(result.errors)
         if not result.ok:
             self.stats_note.object = self._note_html(

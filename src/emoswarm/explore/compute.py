@@ -47,6 +47,7 @@ __all__ = [
     "compute",
     "plan",
     "process_pool",
+    "same_rule",
 ]
 
 #: The built-in heuristics every change is compared with, in this order.
@@ -114,7 +115,8 @@ def cell_figures(table: pd.DataFrame, planned: int, intervals: bool = True) -> C
     )
 
 
-def _same_rule(a: Heuristic, b: Heuristic) -> bool:
+def same_rule(a: Heuristic, b: Heuristic) -> bool:
+    """Whether two heuristics invite in the same states with the same thresholds."""
     keys = ("invite_states", "hunger_threshold", "loneliness_threshold", "boundary")
     return all(getattr(a, k) == getattr(b, k) for k in keys)
 
@@ -123,7 +125,7 @@ def plan(heuristic: Heuristic) -> list[Heuristic]:
     """The heuristics to run: the current one first, then those of :data:`COMPARED` it is not."""
     out = [heuristic]
     for name in COMPARED:
-        if not _same_rule(BUILTIN[name], heuristic):
+        if not same_rule(BUILTIN[name], heuristic):
             out.append(BUILTIN[name])
     return out
 
