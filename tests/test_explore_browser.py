@@ -11,6 +11,7 @@ when it can). Screenshots go to ``test-artifacts/explore/``; with
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import signal
@@ -70,6 +71,23 @@ def _until(what: str, check, timeout_s: float = 180.0, every_s: float = 0.1):
     raise AssertionError(f"timed out waiting for {what} (last: {last!r})")
 
 
+def _children(pid: int) -> list[int]:
+    """The child processes of ``pid`` (Linux /proc; empty elsewhere)."""
+    out: list[int] = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        with contextlib.suppress(OSError):
+            out += [int(c) for c in (task / "children").read_text().split()]
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state != "Z"
+
+
 @pytest.fixture(scope="module")
 def server():
     port = _free_port()
@@ -99,6 +117,7 @@ def server():
         _until("the server", up, timeout_s=240, every_s=0.2)
         yield port, proc
     finally:
+        children = _children(proc.pid)  # the process computing the runs, at least
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)  # Ctrl-C
         try:
@@ -111,6 +130,9 @@ def server():
     out = "".join(lines)
     assert proc.returncode == 0, out
     assert "emoswarm explore: stopped" in out
+    if Path("/proc/self/task").is_dir():
+        assert children, "the server runs its statistics in a process of its own"
+    _until("the server's own processes to end", lambda: not any(map(_alive, children)), 30)
 
 
 @pytest.fixture(scope="module")
