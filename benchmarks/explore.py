@@ -11,7 +11,8 @@
    opened in Debian's chromium (Playwright, headless): the swarm played at 100 steps per second
    (more than the screen's frames), counting the frames in which a new
    step was drawn, beside the browser's own frame rate (requestAnimationFrame) in the same
-   window. Goal: at least 30 frames per second. Also from the page: the time from pressing
+   window, once with the statistics idle and once while those of a new change compute.
+   Goal: at least 30 frames per second. Also from the page: the time from pressing
    Enter in the invite-range box to the current heuristic's complete figures in the table.
    Skipped (and said so) where no chromium is found.
 
@@ -183,8 +184,26 @@ def frame_rate(runs: int, seconds: float = 3.0, steps: int | None = None) -> dic
             frame = page.frame_locator("iframe.swarm")
             frame.locator("body[data-ready=true]").wait_for(timeout=60_000)
             frame.locator("#speed").select_option("100")
-            counted = frame.locator("#step").evaluate(
-                f"(el) => ({_COUNT_FRAMES.strip()})({seconds})"
+            count = f"(el) => ({_COUNT_FRAMES.strip()})({seconds})"
+            counted = frame.locator("#step").evaluate(count)
+            # Again while the statistics recompute: a new change, and the swarm of the new
+            # settings played while its runs compute in their own process.
+            shown = page.locator("iframe.swarm")
+            swarm_gen = int(shown.get_attribute("data-generation"))
+            old = page.locator(".stats-note").get_attribute("data-generation")
+            box.fill("25")
+            box.press("Enter")
+            while int(shown.get_attribute("data-generation") or 0) <= swarm_gen:
+                if time.monotonic() > deadline:
+                    raise RuntimeError("the swarm did not follow the change")
+                time.sleep(0.01)
+            frame.locator("body[data-ready=true]").wait_for(timeout=60_000)
+            frame.locator("#speed").select_option("100")
+            busy = frame.locator("#step").evaluate(count)
+            busy_note = page.locator(".stats-note")
+            still_busy = not (
+                busy_note.get_attribute("data-generation") != old
+                and busy_note.get_attribute("data-done") == "true"
             )
             browser.close()
     finally:
@@ -197,6 +216,9 @@ def frame_rate(runs: int, seconds: float = 3.0, steps: int | None = None) -> dic
         "fps": counted["drawn"] / counted["seconds"],
         "raf_fps": counted["frames"] / counted["seconds"],
         "page_change_s": page_s,
+        "busy_fps": busy["drawn"] / busy["seconds"],
+        "busy_raf_fps": busy["frames"] / busy["seconds"],
+        "busy_throughout": still_busy,
         "step_reached": counted["step"],
         "seconds": counted["seconds"],
     }
@@ -242,6 +264,9 @@ def report(res: dict) -> list[str]:
             f"| frames with a new step drawn, per second (goal at least {GOAL_FPS:g}) | "
             f"**{f['fps']:.1f}** |",
             f"| the browser's frames per second (requestAnimationFrame) | {f['raf_fps']:.1f} |",
+            f"| the same, while the statistics of a new change compute"
+            f"{'' if f['busy_throughout'] else ' (they finished within the window)'} | "
+            f"{f['busy_fps']:.1f} (browser {f['busy_raf_fps']:.1f}) |",
             f"| Enter in the invite-range box -> the current heuristic's complete row | "
             f"{f['page_change_s']:.2f} s |",
             "",
