@@ -9,6 +9,7 @@
    process; a log-log plot in benchmarks/scaling.png.
 4. Robots with bodies (benchmarks/bodies.py): ns per robot-step against the point model at
    60 robots, one swarm of 1e3 .. 1e5 bodies, and the chipmunk path with its KS cross-check.
+6. The live app (benchmarks/explore.py): change to figures for 500 runs, swarm frame rate.
 
 Every figure is measured in this run; times are medians of ``--repeats`` (the floor and the
 study interleaved), and the figures that matter are ratios. ``--quick`` shrinks everything
@@ -378,6 +379,12 @@ def main() -> None:
 
     print("5. bodies ...", flush=True)
     text += "\n\n" + "\n".join(report_lines(bench_bodies(q, args.repeats)))
+
+    print("6. explore ...", flush=True)
+    import explore  # benchmarks/explore.py: the live app's change-to-figures time and frame rate
+
+    app = explore.bench(quick=q, repeats=1 if q else args.repeats)
+    text += "\n" + "\n".join(explore.report(app))
     args.out.write_text(text, encoding="utf-8")
     print(text)
 
