@@ -7,6 +7,11 @@
 - The study's removed_pct matches in distribution what the engine before the grids gave
   (tests/data/engine_v1_removed_pct.json: 200 runs per cell, seed 20261214), by a two-sample
   KS test on 200 fresh runs per cell under another seed.
+- The study's removed_pct and invite steps match in distribution what the engine before the
+  polynomial headings gave (libm float64 sine and cosine of a uniform angle):
+  tests/data/engine_v2_per_run.json, 200 runs per cell at seed 20261214, written by
+  ``python tests/test_scale.py --write-baseline`` at commit 2b63138, before the random stream
+  changed.
 """
 
 from __future__ import annotations
@@ -31,6 +36,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from scale import scaled_config  # noqa: E402
 
 DATA = Path(__file__).parent / "data" / "engine_v1_removed_pct.json"
+DATA_V2 = Path(__file__).parent / "data" / "engine_v2_per_run.json"
+CELLS = [(s, h) for s in ("paper-a", "paper-b") for h in ("rs", "rsii", "hl")]
 
 
 @pytest.mark.parametrize("heuristic", ["rsii", "hl"])
@@ -88,3 +95,44 @@ def test_study_matches_the_previous_engine_in_distribution():
         now = 100.0 * r.prey_removed / r.prey_total
         res = ks_2samp(before, now)
         assert res.pvalue > 0.001, f"{cell}: KS D = {res.statistic:.3f}, p = {res.pvalue:.2g}"
+
+
+def test_study_matches_the_engine_before_the_polynomial_headings():
+    """The heading stream changed (MODEL.md, "Headings"); the study's distributions did not."""
+    stored = json.loads(DATA_V2.read_text())
+    runs = stored["runs"]
+    for cell, before in stored["cells"].items():
+        scenario, h = cell.split("/")
+        # another seed: fresh prey layouts too, so the two samples are independent
+        r = run_batch(load_scenario(scenario), BUILTIN[h], runs, seed=stored["seed"] + 1)
+        now = {"removed_pct": 100.0 * r.prey_removed / r.prey_total, "invite_steps": r.invite_steps}
+        for what, values in now.items():
+            if np.ptp(before[what]) == 0 and np.ptp(values) == 0:
+                assert before[what][0] == values[0], f"{cell} {what}"
+                continue
+            res = ks_2samp(before[what], values)
+            assert res.pvalue > 0.001, (
+                f"{cell} {what}: KS D = {res.statistic:.3f}, p = {res.pvalue:.2g}"
+            )
+
+
+def write_baseline(path: Path = DATA_V2, runs: int = 200, seed: int = 20261214) -> None:
+    """Per-run removed_pct and invite steps of the study's six cells, as this engine gives them."""
+    import subprocess
+
+    commit = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=False
+    ).stdout.strip()
+    cells = {}
+    for scenario, h in CELLS:
+        r = run_batch(load_scenario(scenario), BUILTIN[h], runs, seed=seed)
+        cells[f"{scenario}/{h}"] = {
+            "removed_pct": [round(float(v), 6) for v in 100.0 * r.prey_removed / r.prey_total],
+            "invite_steps": [int(v) for v in r.invite_steps],
+        }
+    meta = {"seed": seed, "runs": runs, "engine": f"commit {commit}, libm float64 headings"}
+    path.write_text(json.dumps({**meta, "cells": cells}), encoding="utf-8")
+
+
+if __name__ == "__main__" and "--write-baseline" in sys.argv:
+    write_baseline()
