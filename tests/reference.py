@@ -2,8 +2,9 @@
 
 It is written from MODEL.md, not from the kernel: whole-array operations where the rule is
 about all robots at once, explicit loops where it is about one robot's choice. It uses the
-kernel's random draws (``emoswarm.engine.rng.uniform``) so that the two can be compared
-exactly, and ``math`` for trigonometry (the same libm the compiled kernel calls).
+kernel's random bits (``emoswarm.engine.rng.uniform`` and ``bits``) so that the two can be
+compared exactly, and turns a heading's bits into a unit vector with its own plain-Python copy
+of the polynomial that MODEL.md ("Headings") describes.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import math
 
 import numpy as np
 
+from emoswarm.engine import rng
 from emoswarm.engine.kernel import (
     DIRECTED_SEARCH,
     GRAZING,
@@ -25,7 +27,26 @@ from emoswarm.engine.kernel import (
     Params,
     State,
 )
-from emoswarm.engine.rng import STREAM_HEADING, STREAM_SHARE, uniform
+from emoswarm.engine.rng import STREAM_HEADING, STREAM_SHARE, bits, step_key, uniform
+
+
+def unit_heading(h: int) -> tuple[float, float]:
+    """MODEL.md, "Headings": phi = (top 53 bits) * pi/4 / 2**53; bit 0 swaps, bits 1, 2 negate."""
+    phi = (h >> 11) * (math.pi / 4 / 2**53)
+    z = phi * phi
+    sin_coeffs = (rng._S1, rng._S2, rng._S3, rng._S4, rng._S5, rng._S6)
+    cos_coeffs = (rng._C1, rng._C2, rng._C3, rng._C4, rng._C5, rng._C6)
+    s_poly = 0.0
+    for a in reversed(sin_coeffs[1:]):
+        s_poly = (s_poly + a) * z
+    c_poly = 0.0
+    for a in reversed(cos_coeffs[1:]):
+        c_poly = (c_poly + a) * z
+    s = phi + phi * z * (sin_coeffs[0] + s_poly)
+    c = 1.0 - 0.5 * z + z * z * (cos_coeffs[0] + c_poly)
+    if h & 1:
+        c, s = s, c
+    return (-c if h & 2 else c), (-s if h & 4 else s)
 
 
 def copy_state(s: State) -> State:
@@ -35,6 +56,7 @@ def copy_state(s: State) -> State:
 def reference_step(p: Params, s0: State, key: np.uint64, t: int) -> State:
     """The state after step t, computed from the state before it (which is left unchanged)."""
     s = copy_state(s0)
+    key = np.uint64(key)  # a Python int would be typed int64 by the compiled draws
     n = p.robots
     b = s.behaviour
     l = p.step_length
@@ -59,9 +81,11 @@ def reference_step(p: Params, s0: State, key: np.uint64, t: int) -> State:
         elif b[i] == DIRECTED_SEARCH and not p.commit:
             b[i] = RANDOM_SEARCH
         if b[i] == RANDOM_SEARCH:
-            heading = 2.0 * math.pi * uniform(key, np.uint64(t), i, STREAM_HEADING)
-            s.x[i] = s0.x[i] + l * math.cos(heading)
-            s.y[i] = s0.y[i] + l * math.sin(heading)
+            ux, uy = unit_heading(
+                int(bits(np.uint64(step_key(key, np.uint64(t))), i, STREAM_HEADING))
+            )
+            s.x[i] = s0.x[i] + l * ux
+            s.y[i] = s0.y[i] + l * uy
         else:
             dx, dy = s.target_x[i] - s0.x[i], s.target_y[i] - s0.y[i]
             d = math.sqrt(dx * dx + dy * dy)

@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.stats import chisquare, kstest
 
 from conftest import small_configs
 from emoswarm.config import ConfigError, load_scenario
 from emoswarm.engine import run_batch
 from emoswarm.engine.kernel import GRAZING, SHUT_DOWN
+from emoswarm.engine.rng import STREAM_HEADING, bits, heading, run_key, step_key
 from emoswarm.heuristics import BUILTIN, STATES, Heuristic
 
 any_heuristic = st.builds(
@@ -93,6 +98,53 @@ def test_random_walk_law():
     np.testing.assert_allclose(step_len, l, rtol=1e-9)
     # headings are uniform: mean displacement is zero within error
     assert abs((rec.x[-1] - rec.x[0]).mean()) < 4 * np.sqrt(expected / 2 / robots)
+
+
+@numba.njit(cache=True)
+def _headings(seed: int, steps: int, robots: int) -> np.ndarray:
+    """The random-search unit vectors of ``robots`` robots over ``steps`` steps of one run."""
+    key = run_key(seed, 0)
+    out = np.empty((steps, robots, 2))
+    for t in range(steps):
+        hk = step_key(key, np.uint64(t))
+        for i in range(robots):
+            out[t, i, 0], out[t, i, 1] = heading(bits(hk, i, STREAM_HEADING))
+    return out
+
+
+def test_headings_are_uniform_on_the_circle():
+    """The polynomial headings (MODEL.md, "Headings") are unit vectors with a uniform angle."""
+    v = _headings(3, 500, 2000)
+    c, s = v[..., 0].ravel(), v[..., 1].ravel()
+    n = c.size
+    assert np.abs(np.hypot(c, s) - 1.0).max() < 1e-15
+    angle = np.arctan2(s, c) % (2 * np.pi)
+    assert kstest(angle / (2 * np.pi), "uniform").pvalue > 1e-3
+    counts, _ = np.histogram(angle, bins=256, range=(0, 2 * np.pi))
+    assert chisquare(counts).pvalue > 1e-3
+    # moments of a uniform angle: E cos = E sin = E cos sin = 0, E cos^2 = 1/2 (se ~ 1/sqrt(2n))
+    tol = 5 / math.sqrt(n)
+    assert abs(c.mean()) < tol and abs(s.mean()) < tol
+    assert abs(np.mean(c * s)) < tol and abs(np.mean(c * c) - 0.5) < tol
+    assert abs(np.corrcoef(c, s)[0, 1]) < tol
+    # neither neighbouring robots nor consecutive steps share headings
+    assert abs(np.mean(v[:, 1:, 0] * v[:, :-1, 0])) < 2 * tol
+    assert abs(np.mean(v[1:, :, 0] * v[:-1, :, 0])) < 2 * tol
+    # the angle within each octant is uniform too (the polynomial's argument)
+    within = (angle % (np.pi / 4)) / (np.pi / 4)
+    assert kstest(within, "uniform").pvalue > 1e-3
+
+
+@given(h=st.integers(0, 2**64 - 1))
+def test_heading_is_the_sine_and_cosine_of_its_angle(h):
+    """heading(h) = (cos, sin) of the angle its bits name, to within 1e-15."""
+    c, s = heading(np.uint64(h))
+    phi = (h >> 11) * (math.pi / 4) / 2**53
+    if h & 1:  # the octant's mirror image: the angle pi/2 - phi
+        phi = math.pi / 2 - phi
+    want_c = math.cos(phi) * (-1 if h & 2 else 1)
+    want_s = math.sin(phi) * (-1 if h & 4 else 1)
+    assert abs(c - want_c) < 1e-15 and abs(s - want_s) < 1e-15
 
 
 def _tallies(res):

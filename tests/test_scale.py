@@ -47,7 +47,7 @@ def test_kernel_matches_reference_on_a_many_celled_field(heuristic):
     )
     p = make_params(config, BUILTIN[heuristic])
     assert p.invite_cells >= 5 and p.patch_cells >= 5 and p.near_cells >= 5
-    key = run_key(7, 1)
+    key = np.uint64(run_key(7, 1))
     s = initial_state(p, key)
     seen_inviting = seen_grazing = False
     for t in range(p.steps):

@@ -16,7 +16,7 @@ import numpy as np
 from emoswarm.config import Config, ConfigError
 from emoswarm.engine import kernel
 from emoswarm.engine.grid import cells_per_axis
-from emoswarm.engine.kernel import BEHAVIOURS, Params, State
+from emoswarm.engine.kernel import BEHAVIOURS, UNITS_PER_PREY, Params, State
 from emoswarm.heuristics import Heuristic
 
 __all__ = [
@@ -25,6 +25,7 @@ __all__ = [
     "Params",
     "Record",
     "State",
+    "UNITS_PER_PREY",
     "as_runs",
     "make_params",
     "run_batch",
@@ -45,8 +46,14 @@ def make_params(config: Config, heuristic: Heuristic) -> Params:
     """The kernel's view of a configuration and a heuristic."""
     check_fits(config)
     content = np.concatenate(
-        [np.full(g.count, float(g.content)) for g in config.prey.patches]
+        [np.full(g.count, to_units(g.content, "prey.patches.content")) for g in config.prey.patches]
     ).astype(np.float64)
+    if content.sum() >= 2.0**53:
+        raise ConfigError(
+            f"key 'prey.patches': {config.prey_total:g} prey in all is more than the kernel "
+            f"counts exactly ({2.0**53 / UNITS_PER_PREY:.3g} prey, in units of "
+            f"{1 / UNITS_PER_PREY:g})"
+        )
     pts = np.asarray(config.release.points, dtype=np.float64).reshape(-1, 2)
     size = float(config.field.size)
     radius = float(config.prey.radius)
@@ -58,8 +65,8 @@ def make_params(config: Config, heuristic: Heuristic) -> Params:
         robots=int(config.robots.count),
         field_size=float(config.field.size),
         step_length=float(config.robots.step_length),
-        capacity=float(config.robots.capacity),
-        graze_rate=float(config.robots.graze_rate),
+        capacity=to_units(config.robots.capacity, "robots.capacity"),
+        graze_rate=to_units(config.robots.graze_rate, "robots.graze_rate"),
         release_x=np.ascontiguousarray(pts[:, 0]),
         release_y=np.ascontiguousarray(pts[:, 1]),
         scatter=float(config.release.scatter),
@@ -92,6 +99,17 @@ def make_params(config: Config, heuristic: Heuristic) -> Params:
         ),
         place_cells=cells_per_axis(size, 2.0 * radius, per_patch),
     )
+
+
+def to_units(amount: float, key: str) -> float:
+    """A prey amount in the kernel's exact units (UNITS_PER_PREY per prey), a whole number."""
+    units = float(round(float(amount) * UNITS_PER_PREY))
+    if units < 1.0 and amount > 0:
+        raise ConfigError(
+            f"key '{key}' = {amount!r}: prey amounts are counted in units of "
+            f"{1 / UNITS_PER_PREY:g} prey; give at least that much"
+        )
+    return units
 
 
 def check_fits(config: Config) -> None:
@@ -213,13 +231,13 @@ def run_batch(
     sth[sth < 0] = np.nan
     return BatchResult(
         runs=idx,
-        prey_total=float(p.patch_content.sum()),
-        prey_removed=tallies[:, 0].copy(),
+        prey_total=float(p.patch_content.sum()) / UNITS_PER_PREY,
+        prey_removed=tallies[:, 0] / UNITS_PER_PREY,
         invite_steps=tallies[:, 1].copy(),
         graze_steps=tallies[:, 2].copy(),
         robots_full=tallies[:, 3].copy(),
         steps_to_half=sth,
-        curves=curves.astype(np.float32),
+        curves=(curves / UNITS_PER_PREY).astype(np.float32),
         records=records,
     )
 
@@ -241,4 +259,6 @@ def _record(p: Params, seed: int, run: int) -> Record:
     curve = np.zeros(p.steps)
     kernel.simulate_run(p, seed, run, curve, True, rec)
     x, y, b, inv, h, lo, load, prey, px, py = rec
+    load /= UNITS_PER_PREY
+    prey /= UNITS_PER_PREY
     return Record(run, x, y, b, inv, h, lo, load, prey, px[0], py[0], p.patch_radius)

@@ -2,10 +2,11 @@
 
 A step is, in this order (MODEL.md, "Timing"):
 
-1. ``listen_and_move``: searching robots hear the invites broadcast at the previous step, pick
-   the nearest inviter in range (directed search), then move: a random heading of length l in
-   random search, a straight step of length l toward the target in directed search.
-2. ``detect``: a searching robot standing on a patch with prey left settles to graze.
+1. ``bin_inviters``: the invites broadcast at the previous step go into a grid, one per place.
+2. ``move_and_detect``: a searching robot hears those invites and picks the nearest inviter in
+   range (directed search), then moves: a random heading of length l in random search
+   (``rng.heading``), a straight step of length l toward the target in directed search; a
+   robot that now stands on a patch with prey left settles there to graze.
 3. ``graze``: settled robots remove up to R_G each, never past their capacity nor past what the
    patch holds; a full robot shuts down.
 4. ``update_emotions``: hunger falls after grazing and rises otherwise; loneliness falls when
@@ -14,7 +15,8 @@ A step is, in this order (MODEL.md, "Timing"):
    its heuristic's; the invite is heard at the next step (synchronous update).
 
 All state lives in the arrays of a :class:`State`; parameters in a :class:`Params`. The stages
-know nothing of files, plots or the command line.
+know nothing of files, plots or the command line. Prey amounts (contents, loads, rates,
+capacities) are held in exact units of ``1 / UNITS_PER_PREY`` prey (``engine.make_params``).
 
 Every neighbour query goes through a uniform grid (``grid.py``), so that a step costs O(robots +
 patches): the inviters of the previous step are binned into cells at least one invite range
@@ -22,10 +24,28 @@ wide; each cell lists the patches whose disc can reach it (detection scans one l
 grazing robots are sorted by patch (contested patches and company look only at the robots of a
 patch and of the patches near it). Ties between equally near inviters or patches go to the
 lowest index, as a full scan in index order with a strict ``<`` would.
+
+How the stages get their arrays: each stage is a compiled function whose parameters are ``p``,
+then any of ``key``, ``t`` (the step), ``lo``, ``hi`` (its robots, for a stage in
+``PER_ROBOT``), then State fields *by their names*. The three callers, :func:`step`,
+:func:`simulate_run` and :func:`swarm_step`, are generated from :data:`STEP` and the stages'
+parameter lists (``_generate``; ``print(kernel.GENERATED)`` shows their source): each takes the
+State's arrays out once and hands every stage the arrays it names. Handing the State itself
+to a function, inlined or not, takes and drops a reference to each of its arrays (an atomic
+NRT_incref/NRT_decref each): through five stages per step that was most of a small swarm's
+step (perf: 60 % of a one-robot run). Numba prunes the references a small separate function
+takes to its arguments, unless an exception path leaves it (hence error_model="numpy" where a
+stage divides: its divisors are never zero).
+
+To add a field to the state: add it to :class:`State` (name, dtype and size in its comment)
+and, at the same position, to the ``State(...)`` built in :func:`initial_state`; add it to
+:data:`SCRATCH` if it is a step's scratch space; then name it as a parameter of each stage
+that reads or writes it. No call site is edited by hand.
 """
 
 from __future__ import annotations
 
+import inspect
 from typing import NamedTuple
 
 import numpy as np
@@ -40,7 +60,8 @@ from emoswarm.engine.rng import (
     STREAM_SCATTER_A,
     STREAM_SCATTER_R,
     STREAM_SHARE,
-    draw,
+    bits,
+    heading,
     run_key,
     step_key,
     uniform,
@@ -58,9 +79,14 @@ TWO_PI = 2.0 * np.pi
 # Draws for one patch's placement are made at INIT_STEP + attempt; this many attempts at most.
 MAX_PLACEMENT_ATTEMPTS = 100_000
 
+#: Prey amounts in the kernel are whole numbers of units of 1 / UNITS_PER_PREY prey, held in
+#: float64 (exact below 2**53 units): sums and differences of them are exact, so a rate such as
+#: 0.1 empties a patch of 7 in exactly 70 steps and no content goes below zero (MODEL.md).
+UNITS_PER_PREY = 1_000_000.0
+
 # Slots of State.tally.
 T_INVITERS = 0  # inviters broadcasting at the previous step
-T_REMOVED = 1  # prey removed so far
+T_REMOVED = 1  # prey removed so far (units)
 T_INVITE_STEPS = 2  # robot-steps of inviting so far
 T_GRAZE_STEPS = 3  # robot-steps of grazing (prey removed) so far
 T_FULL = 4  # robots shut down with a full container
@@ -73,12 +99,12 @@ class Params(NamedTuple):
     robots: int
     field_size: float
     step_length: float
-    capacity: float
-    graze_rate: float
+    capacity: float  # units (UNITS_PER_PREY per prey)
+    graze_rate: float  # units per step
     release_x: np.ndarray  # float64[points]
     release_y: np.ndarray
     scatter: float
-    patch_content: np.ndarray  # float64[patches], initial content of each patch
+    patch_content: np.ndarray  # float64[patches], initial content of each patch (units)
     patch_radius: float
     patch_overlap: bool
     patch_inside: bool
@@ -112,7 +138,7 @@ class State(NamedTuple):
     behaviour: np.ndarray  # int8[robots], RANDOM_SEARCH .. SHUT_DOWN
     hunger: np.ndarray  # float64[robots], in [1, 100]
     loneliness: np.ndarray  # float64[robots], in [1, 100]
-    load: np.ndarray  # float64[robots], in [0, capacity]
+    load: np.ndarray  # float64[robots], in [0, capacity] (units)
     target_x: np.ndarray  # float64[robots], directed-search target
     target_y: np.ndarray
     patch: np.ndarray  # int32[robots], patch being grazed, -1 if none
@@ -121,7 +147,7 @@ class State(NamedTuple):
     inviters: np.ndarray  # int32[robots], first tally[T_INVITERS] entries: who broadcast
     prey_x: np.ndarray  # float64[patches]
     prey_y: np.ndarray
-    prey_left: np.ndarray  # float64[patches], content left
+    prey_left: np.ndarray  # float64[patches], content left (units)
     demand: np.ndarray  # float64[patches], scratch: what settled robots ask of each patch
     tally: np.ndarray  # float64[5], see T_*
     # Indices of the run's patches, fixed once they are placed:
@@ -152,42 +178,7 @@ SCRATCH = (
 
 
 @njit(cache=True)
-def new_state(p: Params) -> State:
-    """A run's arrays before prey and robots are placed (the patch indices still empty)."""
-    n = p.robots
-    k = p.patch_content.shape[0]
-    return State(
-        np.zeros(n),
-        np.zeros(n),
-        np.zeros(n, np.int8),
-        np.full(n, p.hunger_initial),
-        np.full(n, p.loneliness_initial),
-        np.zeros(n),
-        np.zeros(n),
-        np.zeros(n),
-        np.full(n, -1, np.int32),
-        np.zeros(n, np.bool_),
-        np.zeros(n, np.bool_),
-        np.zeros(n, np.int32),
-        np.zeros(k),
-        np.zeros(k),
-        p.patch_content.copy(),
-        np.zeros(k),
-        np.zeros(5),
-        np.zeros(1, np.int32),
-        np.zeros(0, np.int32),
-        np.zeros(1, np.int32),
-        np.zeros(0, np.int32),
-        np.zeros(p.invite_cells * p.invite_cells + 1, np.int32),
-        np.zeros(n, np.int32),
-        np.zeros(n, np.int32),
-        np.zeros(k + 1, np.int32),
-        np.zeros(n, np.int32),
-    )
-
-
-@njit(cache=True)
-def place_prey(p: Params, s: State, key: uint64) -> None:
+def place_prey(p: Params, key: uint64) -> tuple[np.ndarray, np.ndarray]:
     """Patch centres uniform in the field (or in the part where a whole patch fits).
 
     Without overlap, a centre closer than two radii to an earlier one is drawn again (the
@@ -198,22 +189,28 @@ def place_prey(p: Params, s: State, key: uint64) -> None:
     span = p.field_size - 2.0 * lo
     nc = p.place_cells
     scale = nc / p.field_size
+    k = p.patch_content.shape[0]
+    prey_x = np.zeros(k)
+    prey_y = np.zeros(k)
     head = np.full(nc * nc, -1, np.int32)
-    after = np.full(s.prey_x.shape[0], -1, np.int32)
-    for j in range(s.prey_x.shape[0]):
+    after = np.full(k, -1, np.int32)
+    for j in range(k):
         for attempt in range(MAX_PLACEMENT_ATTEMPTS):
             step = INIT_STEP + uint64(attempt)
             px = lo + span * uniform(key, step, j, STREAM_PREY_X)
             py = lo + span * uniform(key, step, j, STREAM_PREY_Y)
-            if p.patch_overlap or not _overlaps(px, py, 4.0 * r * r, s, head, after, nc, scale):
+            if p.patch_overlap or not _overlaps(
+                px, py, 4.0 * r * r, prey_x, prey_y, head, after, nc, scale
+            ):
                 break
         # The caller checks beforehand that the patches fit (engine.check_fits); past the
         # attempts the last draw is kept rather than looping forever.
-        s.prey_x[j] = px
-        s.prey_y[j] = py
+        prey_x[j] = px
+        prey_y[j] = py
         c = cell_of(py, scale, nc) * nc + cell_of(px, scale, nc)
         after[j] = head[c]
         head[c] = j
+    return prey_x, prey_y
 
 
 @njit(cache=True)
@@ -221,7 +218,8 @@ def _overlaps(
     px: float,
     py: float,
     d2_min: float,
-    s: State,
+    prey_x: np.ndarray,
+    prey_y: np.ndarray,
     head: np.ndarray,
     after: np.ndarray,
     nc: int,
@@ -233,8 +231,8 @@ def _overlaps(
         for gx in range(max(0, cx - 1), min(nc, cx + 2)):
             i = head[gy * nc + gx]
             while i >= 0:
-                dx = px - s.prey_x[i]
-                dy = py - s.prey_y[i]
+                dx = px - prey_x[i]
+                dy = py - prey_y[i]
                 if dx * dx + dy * dy < d2_min:
                     return True
                 i = after[i]
@@ -242,10 +240,12 @@ def _overlaps(
 
 
 @njit(cache=True)
-def release(p: Params, s: State, key: uint64) -> None:
+def release(p: Params, key: uint64) -> tuple[np.ndarray, np.ndarray]:
     """Robots split evenly among the release points in order, optionally scattered."""
     n = p.robots
     m = p.release_x.shape[0]
+    x = np.zeros(n)
+    y = np.zeros(n)
     for i in range(n):
         point = (i * m) // n
         x0 = p.release_x[point]
@@ -255,130 +255,148 @@ def release(p: Params, s: State, key: uint64) -> None:
             ang = TWO_PI * uniform(key, INIT_STEP, i, STREAM_SCATTER_A)
             x0 += rad * np.cos(ang)
             y0 += rad * np.sin(ang)
-        s.x[i] = x0
-        s.y[i] = y0
+        x[i] = x0
+        y[i] = y0
+    return x, y
 
 
 @njit(cache=True)
 def initial_state(p: Params, key: uint64) -> State:
-    s = new_state(p)
-    place_prey(p, s, key)
-    release(p, s, key)
-    cell_start, cell_items = bin_discs(
-        s.prey_x, s.prey_y, p.patch_radius, p.patch_cells, p.field_size
-    )
+    """A run's state at release: prey placed, robots at their release points, indices built."""
+    n = p.robots
+    k = p.patch_content.shape[0]
+    prey_x, prey_y = place_prey(p, key)
+    x, y = release(p, key)
+    cell_start, cell_items = bin_discs(prey_x, prey_y, p.patch_radius, p.patch_cells, p.field_size)
     # Two robots grazing on patches k and m are within company_radius only if the centres
     # are within company_radius + 2 radii.
     near_start, near_items = neighbour_lists(
-        s.prey_x,
-        s.prey_y,
-        p.company_radius + 2.0 * p.patch_radius,
-        p.near_cells,
-        p.field_size,
+        prey_x, prey_y, p.company_radius + 2.0 * p.patch_radius, p.near_cells, p.field_size
     )
     return State(
-        s.x,
-        s.y,
-        s.behaviour,
-        s.hunger,
-        s.loneliness,
-        s.load,
-        s.target_x,
-        s.target_y,
-        s.patch,
-        s.grazed,
-        s.inviting,
-        s.inviters,
-        s.prey_x,
-        s.prey_y,
-        s.prey_left,
-        s.demand,
-        s.tally,
+        x,
+        y,
+        np.zeros(n, np.int8),  # behaviour
+        np.full(n, p.hunger_initial),
+        np.full(n, p.loneliness_initial),
+        np.zeros(n),  # load
+        np.zeros(n),  # target_x
+        np.zeros(n),  # target_y
+        np.full(n, -1, np.int32),  # patch
+        np.zeros(n, np.bool_),  # grazed
+        np.zeros(n, np.bool_),  # inviting
+        np.zeros(n, np.int32),  # inviters
+        prey_x,
+        prey_y,
+        p.patch_content.copy(),  # prey_left
+        np.zeros(k),  # demand
+        np.zeros(5),  # tally
         cell_start,
         cell_items,
         near_start,
         near_items,
-        s.invite_start,
-        s.invite_items,
-        s.invite_reps,
-        s.graze_start,
-        s.graze_items,
+        np.zeros(p.invite_cells * p.invite_cells + 1, np.int32),  # invite_start
+        np.zeros(n, np.int32),  # invite_items
+        np.zeros(n, np.int32),  # invite_reps
+        np.zeros(k + 1, np.int32),  # graze_start
+        np.zeros(n, np.int32),  # graze_items
     )
 
 
 # --------------------------------------------------------------------------- stages
 #
-# The stages take the arrays they touch as arguments, never the State, and are compiled as
-# functions of their own. Handing a tuple of arrays to a function, inlined or not, takes and
-# drops a reference to every array in it (NRT_incref/NRT_decref, an atomic operation each);
-# handing the State (26 arrays) down through inlined stages cost several hundred of these per
-# step, most of a step's time (perf: 60 % of a one-robot run). Numba prunes the references a
-# small separate function takes to its arguments, unless an exception path leaves it (hence
-# error_model="numpy" where a stage divides: its divisors are never zero). simulate_run takes
-# the arrays out of the State once per run.
+# Each stage names the State fields it takes as its parameters (see the module docstring).
 
 
-@njit(inline="always", cache=True)
-def listen_and_move(p: Params, s: State, key: uint64, step: int) -> None:
-    """Stage 1: hear last step's invites, then take one step of random or directed search."""
-    heard = s.tally[T_INVITERS] > 0
-    if heard:
-        _bin_inviters(
-            p,
-            s.x,
-            s.y,
-            s.inviting,
-            s.invite_reps,
-            s.graze_start,
-            s.graze_items,
-            s.invite_start,
-            s.invite_items,
-        )
-    move(
-        p,
-        s.x,
-        s.y,
-        s.behaviour,
-        s.target_x,
-        s.target_y,
-        heard,
-        s.invite_start,
-        s.invite_items,
-        key,
-        step,
-        0,
-        p.robots,
-    )
+@njit(cache=True)
+def bin_inviters(
+    p: Params,
+    x: np.ndarray,
+    y: np.ndarray,
+    inviting: np.ndarray,
+    tally: np.ndarray,
+    invite_reps: np.ndarray,
+    graze_start: np.ndarray,
+    graze_items: np.ndarray,
+    invite_start: np.ndarray,
+    invite_items: np.ndarray,
+) -> None:
+    """Last step's inviters into the grid, one per position: the lowest index of those there.
+
+    Recruits stop exactly on their inviter's position, so inviters pile up on a few points of
+    each patch; a query needs only the lowest-indexed inviter of each point, the one that wins
+    the tie. Inviters graze, so they stay put while the others move; they are found by patch
+    in the grazers' lists of the last graze stage (index order within a patch).
+    """
+    if tally[T_INVITERS] == 0:
+        return
+    n = 0
+    for k in range(graze_start.shape[0] - 1):
+        first = n
+        for q in range(graze_start[k], graze_start[k + 1]):
+            j = graze_items[q]
+            if not inviting[j]:
+                continue
+            seen = False
+            for r in range(first, n):
+                m = invite_reps[r]
+                if x[m] == x[j] and y[m] == y[j]:
+                    seen = True
+                    break
+            if not seen:
+                invite_reps[n] = j
+                n += 1
+    bin_points(x, y, invite_reps, n, p.invite_cells, p.field_size, invite_start, invite_items)
 
 
 @njit(cache=True, error_model="numpy")
-def move(
+def move_and_detect(
     p: Params,
+    key: uint64,
+    t: int,
+    lo: int,
+    hi: int,
     x: np.ndarray,
     y: np.ndarray,
     behaviour: np.ndarray,
     target_x: np.ndarray,
     target_y: np.ndarray,
-    heard: bool,
-    start: np.ndarray,
-    items: np.ndarray,
-    key: uint64,
-    step: int,
-    lo: int,
-    hi: int,
+    patch: np.ndarray,
+    tally: np.ndarray,
+    invite_start: np.ndarray,
+    invite_items: np.ndarray,
+    prey_x: np.ndarray,
+    prey_y: np.ndarray,
+    prey_left: np.ndarray,
+    patch_cell_start: np.ndarray,
+    patch_cell_items: np.ndarray,
 ) -> None:
-    """Stage 1 for robots lo..hi-1, once the inviters are binned: listen, then move."""
+    """Stages 1 and 2 for robots lo..hi-1: listen, move, and settle on a patch with prey left.
+
+    A searching robot settles on the nearest patch with prey left whose disc it stands in
+    (lowest index among equals). A recruit that reached its target and found no prey goes back
+    to random search. (One loop for both: robot i's detection reads only its own position and
+    the patches, which no robot's move changes; the inviters it hears graze and do not move.)
+    """
+    heard = tally[T_INVITERS] > 0
     range2 = p.invite_range * p.invite_range
     l = p.step_length
     commit = p.commit
     nc = p.invite_cells
     scale = nc / p.field_size
-    hk = step_key(key, uint64(step))
+    r2 = p.patch_radius * p.patch_radius
+    pc = p.patch_cells
+    pscale = pc / p.field_size
+    hk = step_key(key, uint64(t))
     for i in range(lo, hi):
         b = behaviour[i]
         if b in (GRAZING, SHUT_DOWN):
             continue
-        j = _nearest_inviter(nc, scale, x, y, start, items, i, range2) if heard else -1
+        j = (
+            _nearest_inviter(nc, scale, x, y, invite_start, invite_items, i, range2)
+            if heard
+            else -1
+        )
         if j >= 0:
             if b == DIRECTED_SEARCH and commit:
                 # A committed recruit switches only to a closer signal than its target.
@@ -392,63 +410,45 @@ def move(
             else:
                 target_x[i] = x[j]
                 target_y[i] = y[j]
-            behaviour[i] = DIRECTED_SEARCH
             b = DIRECTED_SEARCH
         elif b == DIRECTED_SEARCH and not commit:
-            behaviour[i] = RANDOM_SEARCH
             b = RANDOM_SEARCH
         if b == RANDOM_SEARCH:
-            heading = TWO_PI * draw(hk, i, STREAM_HEADING)
-            x[i] += l * np.cos(heading)
-            y[i] += l * np.sin(heading)
+            ux, uy = heading(bits(hk, i, STREAM_HEADING))
+            xi = x[i] + l * ux
+            yi = y[i] + l * uy
         else:
             dx = target_x[i] - x[i]
             dy = target_y[i] - y[i]
             d = np.sqrt(dx * dx + dy * dy)
             if d <= l:
-                x[i] = target_x[i]
-                y[i] = target_y[i]
+                xi = target_x[i]
+                yi = target_y[i]
             else:
-                x[i] += l * dx / d
-                y[i] += l * dy / d
-
-
-@njit(cache=True)
-def _bin_inviters(
-    p: Params,
-    x: np.ndarray,
-    y: np.ndarray,
-    inviting: np.ndarray,
-    reps: np.ndarray,
-    graze_start: np.ndarray,
-    graze_items: np.ndarray,
-    invite_start: np.ndarray,
-    invite_items: np.ndarray,
-) -> None:
-    """Last step's inviters into the grid, one per position: the lowest index of those there.
-
-    Recruits stop exactly on their inviter's position, so inviters pile up on a few points of
-    each patch; a query needs only the lowest-indexed inviter of each point, the one that wins
-    the tie. Inviters graze, so they stay put while the others move; they are found by patch
-    in the grazers' lists of the last graze stage (index order within a patch).
-    """
-    n = 0
-    for k in range(graze_start.shape[0] - 1):
-        first = n
-        for q in range(graze_start[k], graze_start[k + 1]):
-            j = graze_items[q]
-            if not inviting[j]:
+                xi = x[i] + l * dx / d
+                yi = y[i] + l * dy / d
+        x[i] = xi
+        y[i] = yi
+        # detect
+        c = cell_of(yi, pscale, pc) * pc + cell_of(xi, pscale, pc)
+        best = -1
+        best_d2 = r2
+        for q in range(patch_cell_start[c], patch_cell_start[c + 1]):
+            k = patch_cell_items[q]
+            if prey_left[k] <= 0.0:
                 continue
-            seen = False
-            for r in range(first, n):
-                m = reps[r]
-                if x[m] == x[j] and y[m] == y[j]:
-                    seen = True
-                    break
-            if not seen:
-                reps[n] = j
-                n += 1
-    bin_points(x, y, reps, n, p.invite_cells, p.field_size, invite_start, invite_items)
+            dx = xi - prey_x[k]
+            dy = yi - prey_y[k]
+            d2 = dx * dx + dy * dy
+            if d2 < best_d2 or (d2 == best_d2 and (best < 0 or k < best)):
+                best_d2 = d2
+                best = k
+        if best >= 0:
+            b = GRAZING
+            patch[i] = best
+        elif b == DIRECTED_SEARCH and xi == target_x[i] and yi == target_y[i]:
+            b = RANDOM_SEARCH
+        behaviour[i] = b
 
 
 @njit(inline="always", cache=True)
@@ -481,79 +481,11 @@ def _nearest_inviter(
     return best
 
 
-@njit(inline="always", cache=True)
-def detect(p: Params, s: State) -> None:
-    """Stage 2: a searching robot on a patch with prey left settles there to graze.
-
-    It settles on the nearest such patch (lowest index among equals). A recruit that reached
-    its target and found no prey goes back to random search.
-    """
-    detect_robots(
-        p,
-        s.x,
-        s.y,
-        s.behaviour,
-        s.patch,
-        s.target_x,
-        s.target_y,
-        s.prey_x,
-        s.prey_y,
-        s.prey_left,
-        s.patch_cell_start,
-        s.patch_cell_items,
-        0,
-        p.robots,
-    )
-
-
-@njit(cache=True, error_model="numpy")
-def detect_robots(
-    p: Params,
-    x: np.ndarray,
-    y: np.ndarray,
-    behaviour: np.ndarray,
-    patch: np.ndarray,
-    target_x: np.ndarray,
-    target_y: np.ndarray,
-    prey_x: np.ndarray,
-    prey_y: np.ndarray,
-    prey_left: np.ndarray,
-    start: np.ndarray,
-    items: np.ndarray,
-    lo: int,
-    hi: int,
-) -> None:
-    """Stage 2 for robots lo..hi-1 (start/items: the patches that reach each cell)."""
-    r2 = p.patch_radius * p.patch_radius
-    nc = p.patch_cells
-    scale = nc / p.field_size
-    for i in range(lo, hi):
-        b = behaviour[i]
-        if b != RANDOM_SEARCH and b != DIRECTED_SEARCH:
-            continue
-        c = cell_of(y[i], scale, nc) * nc + cell_of(x[i], scale, nc)
-        best = -1
-        best_d2 = r2
-        for q in range(start[c], start[c + 1]):
-            k = items[q]
-            if prey_left[k] <= 0.0:
-                continue
-            dx = x[i] - prey_x[k]
-            dy = y[i] - prey_y[k]
-            d2 = dx * dx + dy * dy
-            if d2 < best_d2 or (d2 == best_d2 and (best < 0 or k < best)):
-                best_d2 = d2
-                best = k
-        if best >= 0:
-            behaviour[i] = GRAZING
-            patch[i] = best
-        elif b == DIRECTED_SEARCH and x[i] == target_x[i] and y[i] == target_y[i]:
-            behaviour[i] = RANDOM_SEARCH
-
-
 @njit(cache=True)
 def graze(
     p: Params,
+    key: uint64,
+    t: int,
     behaviour: np.ndarray,
     load: np.ndarray,
     grazed: np.ndarray,
@@ -561,26 +493,26 @@ def graze(
     prey_left: np.ndarray,
     demand: np.ndarray,
     tally: np.ndarray,
-    start: np.ndarray,
-    items: np.ndarray,
-    key: uint64,
-    step: int,
+    graze_start: np.ndarray,
+    graze_items: np.ndarray,
 ) -> None:
     """Stage 3: settled robots remove prey at rate R_G until full; full robots shut down.
 
     Patch by patch, in index order. When the robots on a patch ask for more than it holds,
     they are served one at a time in a random order (graze.share = "random") or by robot
-    index ("index"); otherwise each takes what it asks.
+    index ("index"); otherwise each takes what it asks. Amounts are whole units, so every
+    comparison and difference here is exact.
     """
     rate = p.graze_rate
     capacity = p.capacity
+    start, items = graze_start, graze_items
     _sort_grazers(rate, capacity, behaviour, load, patch, grazed, demand, start, items)
     for k in range(prey_left.shape[0]):
         if start[k + 1] == start[k] or prey_left[k] <= 0.0:
             continue  # nobody here, or nothing left for those who settled
         if demand[k] > prey_left[k]:
             _serve_contested(
-                p, key, step, k, items, start[k], start[k + 1], load, grazed, prey_left, tally
+                p, key, t, k, items, start[k], start[k + 1], load, grazed, prey_left, tally
             )
         else:
             for q in range(start[k], start[k + 1]):
@@ -685,39 +617,11 @@ def _serve_contested(
             _take(load, grazed, prey_left, tally, i, k, want)
 
 
-@njit(inline="always", cache=True)
-def update_emotions(p: Params, s: State) -> None:
-    """Stage 4: the hunger and loneliness update rules, both bounded in [1, 100].
-
-    "Increase or decrease H ... depending on whether a robot has grazed prey in the current
-    time step or not." "Increase or decrease L ... depending on whether a grazing robot is
-    within a certain proximity of other grazing robots. Keep increasing L when the robot is
-    not grazing in the current time step." Shut-down robots no longer update.
-
-    Company is looked for among the robots that grazed on patch[i] or on a patch near it
-    (State.near_*: centres within company_radius + 2 radii).
-    """
-    update_robots(
-        p,
-        s.behaviour,
-        s.grazed,
-        s.hunger,
-        s.loneliness,
-        s.x,
-        s.y,
-        s.patch,
-        s.near_start,
-        s.near_items,
-        s.graze_start,
-        s.graze_items,
-        0,
-        p.robots,
-    )
-
-
 @njit(cache=True)
-def update_robots(
+def update_emotions(
     p: Params,
+    lo: int,
+    hi: int,
     behaviour: np.ndarray,
     grazed: np.ndarray,
     hunger: np.ndarray,
@@ -729,10 +633,17 @@ def update_robots(
     near_items: np.ndarray,
     graze_start: np.ndarray,
     graze_items: np.ndarray,
-    lo: int,
-    hi: int,
 ) -> None:
-    """Stage 4 for robots lo..hi-1."""
+    """Stage 4 for robots lo..hi-1: the hunger and loneliness update rules, both in [1, 100].
+
+    "Increase or decrease H ... depending on whether a robot has grazed prey in the current
+    time step or not." "Increase or decrease L ... depending on whether a grazing robot is
+    within a certain proximity of other grazing robots. Keep increasing L when the robot is
+    not grazing in the current time step." Shut-down robots no longer update.
+
+    Company is looked for among the robots that grazed on patch[i] or on a patch near it
+    (State.near_*: centres within company_radius + 2 radii).
+    """
     c2 = p.company_radius * p.company_radius
     count = p.company_count
     h_up, h_down = p.hunger_up, p.hunger_down
@@ -831,34 +742,6 @@ def decide_invites(
     tally[T_INVITE_STEPS] += n_inv
 
 
-@njit(inline="always", cache=True)
-def step(p: Params, s: State, key: uint64, t: int) -> None:
-    """One time step t (0-based) of one run."""
-    listen_and_move(p, s, key, t)
-    detect(p, s)
-    graze(
-        p,
-        s.behaviour,
-        s.load,
-        s.grazed,
-        s.patch,
-        s.prey_left,
-        s.demand,
-        s.tally,
-        s.graze_start,
-        s.graze_items,
-        key,
-        t,
-    )
-    update_emotions(p, s)
-    decide_invites(
-        p, s.grazed, s.behaviour, s.hunger, s.loneliness, s.inviting, s.inviters, s.tally
-    )
-
-
-# --------------------------------------------------------------------------- runs
-
-
 @njit(cache=True)
 def _snapshot(s: State, rec: tuple, t: int) -> None:
     rx, ry, rb, rinv, rh, rl, rload, rprey = (
@@ -881,117 +764,92 @@ def _snapshot(s: State, rec: tuple, t: int) -> None:
     rprey[t] = s.prey_left
 
 
-@njit(cache=True)
-def simulate_run(
-    p: Params, seed: int, run: int, curve: np.ndarray, record: bool, rec: tuple
-) -> np.ndarray:
-    """One whole run; fills ``curve[t]`` with prey removed after step t+1, returns tallies.
+# --------------------------------------------------------------------------- the step, generated
 
-    When ``record`` is set, ``rec`` receives the state before the first step and after each.
-    """
-    key = run_key(seed, run)
-    s = initial_state(p, key)
-    half = 0.5 * p.patch_content.sum()
-    steps_to_half = -1.0
-    if record:
-        _snapshot(s, rec, 0)
-        rec[8][0] = s.prey_x
-        rec[9][0] = s.prey_y
-    # The stages of :func:`step`, with the State's arrays taken out once for the whole run.
-    x, y, behaviour, hunger, loneliness, load = (
-        s.x,
-        s.y,
-        s.behaviour,
-        s.hunger,
-        s.loneliness,
-        s.load,
+#: The stages of a step, in order.
+STEP = (bin_inviters, move_and_detect, graze, update_emotions, decide_invites)
+#: Stages in which robot i writes only its own entries and reads only entries that the stage
+#: does not write: swarm_step splits them over the threads in chunks of robots.
+PER_ROBOT = (move_and_detect, update_emotions)
+
+
+def _call(stage, lo: str, hi: str) -> str:
+    """The call of a stage: each parameter is a State field's local of the same name."""
+    names = list(inspect.signature(stage.py_func).parameters)
+    args = [{"lo": lo, "hi": hi}.get(name, name) for name in names]
+    return f"{stage.__name__}({', '.join(args)})"
+
+
+def _generate() -> str:
+    unpack = f"    {', '.join(State._fields)} = s\n"
+    one = "".join(f"    {_call(st, '0', 'n')}\n" for st in STEP)
+    seq = "".join(f"        {_call(st, '0', 'n')}\n" for st in STEP)
+    par = ""
+    for st in STEP:
+        if st in PER_ROBOT:
+            par += "    for c in prange(chunks):\n"
+            par += f"        {_call(st, 'c * n // chunks', '(c + 1) * n // chunks')}\n"
+        else:
+            par += f"    {_call(st, '0', 'n')}\n"
+    return (
+        "def step(p, s, key, t):\n"
+        '    """One time step t (0-based) of one run, in place."""\n'
+        + unpack
+        + "    n = p.robots\n"
+        + one
+        + "\n\n"
+        "def simulate_run(p, seed, run, curve, record, rec):\n"
+        '    """One whole run; fills curve[t] with the prey units removed after step t+1 and\n'
+        "    returns the tallies. With record set, rec receives the state before the first step\n"
+        '    and after each."""\n'
+        "    key = run_key(seed, run)\n"
+        "    s = initial_state(p, key)\n" + unpack + "    n = p.robots\n"
+        "    half = 0.5 * p.patch_content.sum()\n"
+        "    steps_to_half = -1.0\n"
+        "    if record:\n"
+        "        _snapshot(s, rec, 0)\n"
+        "        rec[8][0] = prey_x\n"
+        "        rec[9][0] = prey_y\n"
+        "    for t in range(p.steps):\n" + seq + "        curve[t] = tally[T_REMOVED]\n"
+        "        if steps_to_half < 0 and tally[T_REMOVED] >= half:\n"
+        "            steps_to_half = t + 1.0\n"
+        "        if record:\n"
+        "            _snapshot(s, rec, t + 1)\n"
+        "    return _tallies(tally, steps_to_half)\n"
+        "\n\n"
+        "def swarm_step(p, s, key, t, chunks):\n"
+        '    """One time step of one big swarm: the PER_ROBOT stages split in chunks over the\n'
+        '    threads, the others sequential; the same result as step."""\n'
+        + unpack
+        + "    n = p.robots\n"
+        + par
     )
-    target_x, target_y, patch, grazed, inviting, inviters = (
-        s.target_x,
-        s.target_y,
-        s.patch,
-        s.grazed,
-        s.inviting,
-        s.inviters,
-    )
-    prey_x, prey_y, prey_left, demand, tally = s.prey_x, s.prey_y, s.prey_left, s.demand, s.tally
-    patch_start, patch_items, near_start, near_items = (
-        s.patch_cell_start,
-        s.patch_cell_items,
-        s.near_start,
-        s.near_items,
-    )
-    invite_start, invite_items, invite_reps = s.invite_start, s.invite_items, s.invite_reps
-    graze_start, graze_items = s.graze_start, s.graze_items
-    n = p.robots
-    for t in range(p.steps):
-        heard = tally[T_INVITERS] > 0
-        if heard:
-            _bin_inviters(
-                p, x, y, inviting, invite_reps, graze_start, graze_items, invite_start, invite_items
-            )
-        move(
-            p, x, y, behaviour, target_x, target_y, heard, invite_start, invite_items, key, t, 0, n
-        )
-        detect_robots(
-            p,
-            x,
-            y,
-            behaviour,
-            patch,
-            target_x,
-            target_y,
-            prey_x,
-            prey_y,
-            prey_left,
-            patch_start,
-            patch_items,
-            0,
-            n,
-        )
-        graze(
-            p,
-            behaviour,
-            load,
-            grazed,
-            patch,
-            prey_left,
-            demand,
-            tally,
-            graze_start,
-            graze_items,
-            key,
-            t,
-        )
-        update_robots(
-            p,
-            behaviour,
-            grazed,
-            hunger,
-            loneliness,
-            x,
-            y,
-            patch,
-            near_start,
-            near_items,
-            graze_start,
-            graze_items,
-            0,
-            n,
-        )
-        decide_invites(p, grazed, behaviour, hunger, loneliness, inviting, inviters, tally)
-        curve[t] = tally[T_REMOVED]
-        if steps_to_half < 0 and tally[T_REMOVED] >= half:
-            steps_to_half = t + 1.0
-        if record:
-            _snapshot(s, rec, t + 1)
+
+
+#: The source of the generated callers (for the reader: print it).
+GENERATED = _generate()
+
+
+# The callers are compiled from GENERATED with this file as their source file, so that Numba
+# caches them beside the stages and drops the cache when this file changes.
+_CALLERS: dict = {}
+exec(compile(GENERATED, __file__, "exec"), globals(), _CALLERS)  # noqa: S102
+
+
+@njit(cache=True)
+def _tallies(tally: np.ndarray, steps_to_half: float) -> np.ndarray:
     out = np.empty(5)
-    out[0] = s.tally[T_REMOVED]
-    out[1] = s.tally[T_INVITE_STEPS]
-    out[2] = s.tally[T_GRAZE_STEPS]
-    out[3] = s.tally[T_FULL]
+    out[0] = tally[T_REMOVED]
+    out[1] = tally[T_INVITE_STEPS]
+    out[2] = tally[T_GRAZE_STEPS]
+    out[3] = tally[T_FULL]
     out[4] = steps_to_half
     return out
+
+
+step = njit(cache=True)(_CALLERS["step"])
+simulate_run = njit(cache=True)(_CALLERS["simulate_run"])
+swarm_step = njit(cache=True, parallel=True)(_CALLERS["swarm_step"])
 
 
 @njit(parallel=True, cache=True)
@@ -1002,98 +860,6 @@ def simulate_runs(p: Params, seed: int, runs: np.ndarray, curves: np.ndarray) ->
     for q in prange(runs.shape[0]):
         out[q] = simulate_run(p, seed, runs[q], curves[q], False, rec)
     return out
-
-
-@njit(parallel=True, cache=True)
-def swarm_step(p: Params, s: State, key: uint64, t: int, chunks: int) -> None:
-    """One time step of one big swarm: the per-robot stages split in chunks over the threads.
-
-    The same stages as :func:`step`, in the same order, with the same result: within stages
-    1, 2 and 4 a robot writes only its own entries and reads only entries that the stage does
-    not write (inviters graze, so they do not move). Grazing, which shares patches, and the
-    list of inviters stay sequential.
-    """
-    n = p.robots
-    heard = s.tally[T_INVITERS] > 0
-    if heard:
-        _bin_inviters(
-            p,
-            s.x,
-            s.y,
-            s.inviting,
-            s.invite_reps,
-            s.graze_start,
-            s.graze_items,
-            s.invite_start,
-            s.invite_items,
-        )
-    for c in prange(chunks):
-        move(
-            p,
-            s.x,
-            s.y,
-            s.behaviour,
-            s.target_x,
-            s.target_y,
-            heard,
-            s.invite_start,
-            s.invite_items,
-            key,
-            t,
-            c * n // chunks,
-            (c + 1) * n // chunks,
-        )
-    for c in prange(chunks):
-        detect_robots(
-            p,
-            s.x,
-            s.y,
-            s.behaviour,
-            s.patch,
-            s.target_x,
-            s.target_y,
-            s.prey_x,
-            s.prey_y,
-            s.prey_left,
-            s.patch_cell_start,
-            s.patch_cell_items,
-            c * n // chunks,
-            (c + 1) * n // chunks,
-        )
-    graze(
-        p,
-        s.behaviour,
-        s.load,
-        s.grazed,
-        s.patch,
-        s.prey_left,
-        s.demand,
-        s.tally,
-        s.graze_start,
-        s.graze_items,
-        key,
-        t,
-    )
-    for c in prange(chunks):
-        update_robots(
-            p,
-            s.behaviour,
-            s.grazed,
-            s.hunger,
-            s.loneliness,
-            s.x,
-            s.y,
-            s.patch,
-            s.near_start,
-            s.near_items,
-            s.graze_start,
-            s.graze_items,
-            c * n // chunks,
-            (c + 1) * n // chunks,
-        )
-    decide_invites(
-        p, s.grazed, s.behaviour, s.hunger, s.loneliness, s.inviting, s.inviters, s.tally
-    )
 
 
 @njit(cache=True)
@@ -1108,13 +874,7 @@ def simulate_swarm(p: Params, seed: int, run: int, curve: np.ndarray, chunks: in
         curve[t] = s.tally[T_REMOVED]
         if steps_to_half < 0 and s.tally[T_REMOVED] >= half:
             steps_to_half = t + 1.0
-    out = np.empty(5)
-    out[0] = s.tally[T_REMOVED]
-    out[1] = s.tally[T_INVITE_STEPS]
-    out[2] = s.tally[T_GRAZE_STEPS]
-    out[3] = s.tally[T_FULL]
-    out[4] = steps_to_half
-    return out
+    return _tallies(s.tally, steps_to_half)
 
 
 @njit(cache=True)

@@ -4,6 +4,13 @@ No generator state is carried, so a run's draws do not depend on which other run
 batch, on the thread that computes it, or on the order in which work finishes. The mixing
 function is SplitMix64's finaliser (Steele, Lea and Flood 2014), applied to the counters in
 two rounds; its output passes BigCrush when fed a counter, which is all we ask of it.
+
+A random-search heading is drawn as a unit vector straight from one 64-bit hash
+(:func:`heading`): the top 53 bits give an angle phi uniform in the first octant [0, pi/4),
+whose sine and cosine are short polynomials (Cephes' minimax coefficients for |phi| <= pi/4,
+error below 2e-16); the low 3 bits pick one of the circle's eight octants by a swap of cos and
+sin and two sign flips. No libm call, no branch, no angle reduction: the vector is uniform on
+the circle and |vector| = 1 to a few ulp (MODEL.md, "Headings").
 """
 
 from __future__ import annotations
@@ -20,6 +27,15 @@ _S27 = np.uint64(27)
 _S31 = np.uint64(31)
 _S11 = np.uint64(11)
 _TO_UNIT = 1.0 / 9007199254740992.0  # 2**-53
+_TO_OCTANT = 0.7853981633974483 / 9007199254740992.0  # (pi / 4) * 2**-53
+_ONE = np.uint64(1)
+_TWO = np.uint64(2)
+_FOUR = np.uint64(4)
+# Cephes (Moshier), sin.c: sin and cos on |x| <= pi/4, as x + x z S(z) and 1 - z/2 + z^2 C(z).
+_S1, _S2, _S3 = -1.66666666666666307295e-1, 8.33333333332211858878e-3, -1.98412698295895385996e-4
+_S4, _S5, _S6 = 2.75573136213857245213e-6, -2.50507477628578072866e-8, 1.58962301576546568060e-10
+_C1, _C2, _C3 = 4.16666666666665929218e-2, -1.38888888888730564116e-3, 2.48015872888517045348e-5
+_C4, _C5, _C6 = -2.75573141792967388112e-7, 2.08757008419747316778e-9, -1.13585365213876817300e-11
 
 #: Streams: which purpose a draw serves, so that no two purposes share a draw.
 STREAM_HEADING = 0
@@ -60,7 +76,27 @@ def step_key(key: uint64, step: uint64) -> uint64:
 
 
 @njit(inline="always", cache=True)
-def draw(step_key: uint64, robot: int, stream: int) -> float:
+def draw(skey: uint64, robot: int, stream: int) -> float:
     """The second half of :func:`uniform`: ``draw(step_key(key, step), ...) == uniform(key, step, ...)``."""
-    h = mix64(step_key ^ (uint64(robot) * _C_ROBOT + uint64(stream)))
-    return float(h >> _S11) * _TO_UNIT
+    return float(bits(skey, robot, stream) >> _S11) * _TO_UNIT
+
+
+@njit(inline="always", cache=True)
+def bits(skey: uint64, robot: int, stream: int) -> uint64:
+    """The 64 random bits behind :func:`draw` (``draw`` keeps the top 53) for ``skey = step_key(...)``."""
+    return mix64(skey ^ (uint64(robot) * _C_ROBOT + uint64(stream)))
+
+
+@njit(inline="always", cache=True)
+def heading(h: uint64) -> tuple[float, float]:
+    """(cos, sin) of a heading uniform on the circle, from the 64 random bits ``h``."""
+    phi = float(h >> _S11) * _TO_OCTANT
+    z = phi * phi
+    s = phi + phi * z * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))))
+    c = 1.0 - 0.5 * z + z * z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * _C6)))))
+    swap = (h & _ONE) != 0
+    u = s if swap else c
+    v = c if swap else s
+    u = -u if (h & _TWO) != 0 else u
+    v = -v if (h & _FOUR) != 0 else v
+    return u, v
