@@ -314,7 +314,6 @@ def bin_inviters(
     x: np.ndarray,
     y: np.ndarray,
     inviting: np.ndarray,
-    tally: np.ndarray,
     invite_reps: np.ndarray,
     graze_start: np.ndarray,
     graze_items: np.ndarray,
@@ -328,8 +327,6 @@ def bin_inviters(
     the tie. Inviters graze, so they stay put while the others move; they are found by patch
     in the grazers' lists of the last graze stage (index order within a patch).
     """
-    if tally[T_INVITERS] == 0:
-        return
     n = 0
     for k in range(graze_start.shape[0] - 1):
         first = n
@@ -771,6 +768,9 @@ STEP = (bin_inviters, move_and_detect, graze, update_emotions, decide_invites)
 #: Stages in which robot i writes only its own entries and reads only entries that the stage
 #: does not write: swarm_step splits them over the threads in chunks of robots.
 PER_ROBOT = (move_and_detect, update_emotions)
+#: Stages that run only when a condition holds, tested by the caller: a stage that returns
+#: early keeps Numba's references to its arrays, an atomic operation each, in every step.
+WHEN = {bin_inviters: "tally[T_INVITERS] > 0"}
 
 
 def _call(stage, lo: str, hi: str) -> str:
@@ -780,17 +780,27 @@ def _call(stage, lo: str, hi: str) -> str:
     return f"{stage.__name__}({', '.join(args)})"
 
 
+def _lines(indent: str, parallel: bool) -> str:
+    """The stages of one step as source lines (PER_ROBOT stages in chunks when parallel)."""
+    out = ""
+    for st in STEP:
+        pad = indent
+        if st in WHEN:
+            out += f"{pad}if {WHEN[st]}:\n"
+            pad += "    "
+        if parallel and st in PER_ROBOT:
+            out += f"{pad}for c in prange(chunks):\n"
+            out += f"{pad}    {_call(st, 'c * n // chunks', '(c + 1) * n // chunks')}\n"
+        else:
+            out += f"{pad}{_call(st, '0', 'n')}\n"
+    return out
+
+
 def _generate() -> str:
     unpack = f"    {', '.join(State._fields)} = s\n"
-    one = "".join(f"    {_call(st, '0', 'n')}\n" for st in STEP)
-    seq = "".join(f"        {_call(st, '0', 'n')}\n" for st in STEP)
-    par = ""
-    for st in STEP:
-        if st in PER_ROBOT:
-            par += "    for c in prange(chunks):\n"
-            par += f"        {_call(st, 'c * n // chunks', '(c + 1) * n // chunks')}\n"
-        else:
-            par += f"    {_call(st, '0', 'n')}\n"
+    one = _lines("    ", parallel=False)
+    seq = _lines("        ", parallel=False)
+    par = _lines("    ", parallel=True)
     return (
         "def step(p, s, key, t):\n"
         '    """One time step t (0-based) of one run, in place."""\n'
