@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 from scipy.stats import chisquare, kstest
 
 from conftest import small_configs
-from emoswarm.config import ConfigError, load_scenario
+from emoswarm import engine
+from emoswarm.config import Config, ConfigError, load_scenario
 from emoswarm.engine import run_batch
 from emoswarm.engine.kernel import GRAZING, SHUT_DOWN
 from emoswarm.engine.rng import STREAM_HEADING, bits, heading, run_key, step_key
@@ -270,3 +271,44 @@ def test_dense_prey_is_refused():
     config = load_scenario("paper-a", {"prey.patches": [{"count": 400, "content": 10}]})
     with pytest.raises(ConfigError, match="prey.patches"):
         run_batch(config, BUILTIN["rs"], 1)
+
+
+def _layout(size: float, count: int, **more) -> Config:
+    return load_scenario(
+        "paper-a",
+        {"steps": 1, "field.size": size, "prey.patches": [{"count": count, "content": 5}], **more},
+    )
+
+
+@pytest.mark.parametrize(
+    ("size", "count"), [(4.0, 1), (9.0, 6), (2.0, 1), (2.5, 1), (40.0, 229), (12.0, 16)]
+)
+def test_layouts_that_can_be_placed_are_placed_without_overlap(size, count):
+    """One patch always fits; so do layouts up to MAX_PATCH_COVER of what discs can reach."""
+    config = _layout(size, count)
+    rec = run_batch(config, BUILTIN["rs"], [0, 1], record=2).records
+    for r in rec:
+        px, py = r.prey_x, r.prey_y
+        assert ((px >= 1) & (px <= size - 1) & (py >= 1) & (py <= size - 1)).all()
+        d = np.hypot(px[:, None] - px[None, :], py[:, None] - py[None, :])
+        assert (d[~np.eye(px.size, dtype=bool)] >= 2.0).all()
+
+
+def test_patch_coverage_is_the_share_of_the_field():
+    assert engine.patch_coverage(_layout(4.0, 1)) == pytest.approx(math.pi / 16)  # 19.6 %
+    assert engine.patch_coverage(_layout(9.0, 6)) == pytest.approx(6 * math.pi / 81)  # 23.3 %
+
+
+@pytest.mark.parametrize(
+    ("size", "count", "shown"), [(2.0, 2, "157.1%"), (9.0, 12, "46.5%"), (40.0, 240, "47.1%")]
+)
+def test_layouts_that_cannot_be_placed_are_refused_with_the_true_coverage(size, count, shown):
+    with pytest.raises(ConfigError, match="prey.patches") as err:
+        run_batch(_layout(size, count), BUILTIN["rs"], 1)
+    assert f"cover {shown} of the field" in str(err.value)
+
+
+def test_a_patch_wider_than_the_field_is_refused_when_it_must_lie_inside():
+    with pytest.raises(ConfigError, match="prey.radius"):
+        run_batch(_layout(1.5, 1), BUILTIN["rs"], 1)
+    run_batch(_layout(1.5, 1, **{"prey.inside": False}), BUILTIN["rs"], 1)  # may stick out

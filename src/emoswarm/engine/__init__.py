@@ -31,9 +31,10 @@ __all__ = [
     "run_batch",
 ]
 
-# Patches are placed by rejection; refuse layouts denser than this share of the field, where
-# rejection sampling becomes slow or impossible (random close packing of discs is ~0.55).
-MAX_PATCH_COVER = 0.35
+# Patches are placed by rejection (random sequential adsorption). Its discs jam at about 0.547
+# of the area they can reach (Feder 1980; Hinrichsen, Feder and Jossang 1986); below this
+# share a layout is placed in a few attempts per patch, above it rejection may never finish.
+MAX_PATCH_COVER = 0.45
 # From this many robots per run on, a batch of few runs is parallel over robots, not runs.
 # (On a busy machine the threads' barriers, three per step, cost more than they save;
 # benchmarks/RESULTS.md.)
@@ -112,17 +113,41 @@ def to_units(amount: float, key: str) -> float:
     return units
 
 
+def patch_coverage(config: Config) -> float:
+    """The patches' area over the field's area (overlaps and parts outside counted)."""
+    return config.patch_count * math.pi * config.prey.radius**2 / config.field.size**2
+
+
 def check_fits(config: Config) -> None:
-    """Refuse prey layouts that rejection sampling cannot place without overlap."""
-    if config.prey.overlap:
-        return
-    side = config.field.size - (2 * config.prey.radius if config.prey.inside else 0.0)
-    cover = config.patch_count * np.pi * config.prey.radius**2 / max(side, 1e-12) ** 2
-    if cover > MAX_PATCH_COVER:
+    """Refuse prey layouts that rejection sampling cannot place without overlap.
+
+    Centres are drawn in the field, or where a whole patch fits when ``prey.inside``; discs
+    then reach the centres' square grown by one radius on every side. One patch always fits
+    (inside: if the field is at least a patch wide); more are refused when their discs would
+    cover more than MAX_PATCH_COVER of the area they can reach.
+    """
+    r = config.prey.radius
+    size = config.field.size
+    inside = config.prey.inside
+    if inside and size < 2 * r:
         raise ConfigError(
-            f"key 'prey.patches' = {config.patch_count} patches of radius {config.prey.radius}"
-            f" cover {cover:.0%} of the field: at most {MAX_PATCH_COVER:.0%} can be placed "
-            "without overlap (fewer or smaller patches, a larger field.size, or prey.overlap = true)"
+            f"key 'prey.radius' = {r:g}: a patch is {2 * r:g} wide and the field only "
+            f"{size:g} (field.size), so no patch fits inside it (prey.inside = true); use "
+            "a smaller prey.radius, a larger field.size or prey.inside = false"
+        )
+    if config.prey.overlap or config.patch_count <= 1:
+        return
+    side = size - 2 * r if inside else size  # the square of the centres
+    reach = (side + 2 * r) ** 2
+    packed = config.patch_count * math.pi * r**2 / reach
+    if packed > MAX_PATCH_COVER:
+        most = max(1, math.floor(MAX_PATCH_COVER * reach / (math.pi * r**2)))
+        raise ConfigError(
+            f"key 'prey.patches' = {config.patch_count} patches of radius {r:g} cover "
+            f"{patch_coverage(config):.1%} of the field ({size:g} x {size:g}), "
+            f"{packed:.1%} of the area their discs can reach: rejection sampling places at "
+            f"most {MAX_PATCH_COVER:.0%} of that without overlap, here {most} patches "
+            "(fewer or smaller patches, a larger field.size, or prey.overlap = true)"
         )
 
 
