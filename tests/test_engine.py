@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from fractions import Fraction
 
 import numba
 import numpy as np
@@ -312,3 +313,54 @@ def test_a_patch_wider_than_the_field_is_refused_when_it_must_lie_inside():
     with pytest.raises(ConfigError, match="prey.radius"):
         run_batch(_layout(1.5, 1), BUILTIN["rs"], 1)
     run_batch(_layout(1.5, 1, **{"prey.inside": False}), BUILTIN["rs"], 1)  # may stick out
+
+
+tenths = st.integers(1, 30).map(lambda k: Fraction(k, 10))
+
+
+def _on_one_patch(robots: int, rate: Fraction, capacity: Fraction, content: Fraction, steps=200):
+    """Robots released on the one patch of a field as wide as the patch: all graze at once."""
+    return load_scenario(
+        "paper-a",
+        {
+            "steps": steps,
+            "field.size": 2.0,
+            "robots.count": robots,
+            "robots.step_length": 0.5,
+            "robots.graze_rate": float(rate),
+            "robots.capacity": float(capacity),
+            "release.points": [[1.0, 1.0]],
+            "prey.patches": [{"count": 1, "content": float(content)}],
+            "prey.inside": True,
+        },
+    )
+
+
+@pytest.mark.parametrize(("rate", "content", "want"), [("0.1", "7", 70), ("0.3", "0.9", 3)])
+def test_rates_not_exact_in_binary_take_the_exact_number_of_steps(rate, content, want):
+    config = _on_one_patch(1, Fraction(rate), Fraction(100), Fraction(content), steps=want + 20)
+    res = run_batch(config, BUILTIN["rsii"], 1, record=1)
+    assert res.graze_steps[0] == want and res.invite_steps[0] == want
+    assert res.prey_removed[0] == float(content)
+    assert res.records[0].prey_left[-1, 0] == 0.0
+
+
+@given(robots=st.integers(1, 5), rate=tenths, capacity=tenths, content=tenths, share=st.booleans())
+@settings(max_examples=40)
+def test_decimal_amounts_leave_no_residue(robots, rate, capacity, content, share):
+    """Prey never goes below zero, is conserved exactly, and one robot grazes ceil(.../rate) steps."""
+    config = _on_one_patch(robots, rate, capacity, content, steps=80).replace(
+        {"graze.share": "random" if share else "index"}
+    )
+    res = run_batch(config, BUILTIN["rs"], 1, record=1)
+    rec = res.records[0]
+    assert (rec.prey_left >= 0).all() and (rec.load >= 0).all()
+    units = engine.UNITS_PER_PREY
+    left = np.rint(rec.prey_left * units).astype(np.int64)
+    load = np.rint(rec.load * units).astype(np.int64)
+    assert (left.sum(axis=1) + load.sum(axis=1) == round(content * int(units))).all()
+    taken = min(content, robots * capacity)
+    assert res.prey_removed[0] == float(taken)
+    if robots == 1:
+        assert res.graze_steps[0] == math.ceil(taken / rate)
+        assert res.robots_full[0] == (capacity <= content)
