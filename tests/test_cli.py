@@ -104,3 +104,16 @@ def test_listing_commands():
     assert "hl" in out and "HL-LH" in out and "rsii" in out
     cfg = invoke("config", "paper-b", "--set", "invite.range=12").output
     assert "range = 12" in cfg and "[release]" in cfg
+
+
+@pytest.mark.parametrize("cached", [False, True])
+def test_run_says_on_stderr_when_the_kernel_compiles(monkeypatch, cached):
+    import emoswarm.engine
+
+    monkeypatch.setattr(emoswarm.engine, "kernel_is_cached", lambda record=False: cached)
+    res = CliRunner().invoke(
+        main, ["run", "paper-a", "-n", "2", "--set", "steps=5", "--no-progress"]
+    )
+    assert res.exit_code == 0, res.output
+    assert ("compiling the kernel (first run only)" in res.stderr) == (not cached)
+    assert "compiling" not in res.stdout

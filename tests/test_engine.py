@@ -364,3 +364,19 @@ def test_decimal_amounts_leave_no_residue(robots, rate, capacity, content, share
     if robots == 1:
         assert res.graze_steps[0] == math.ceil(taken / rate)
         assert res.robots_full[0] == (capacity <= content)
+
+
+def test_kernel_is_cached_tells_a_cold_cache_from_a_warm_one(tmp_path):
+    """A fresh NUMBA_CACHE_DIR holds no kernel; after a run, a new process finds it cached."""
+    import os
+    import subprocess
+    import sys
+
+    run_batch(load_scenario("paper-a", {"steps": 5}), BUILTIN["rs"], 2)  # fills the cache
+    assert engine.kernel_is_cached()
+    probe = "from emoswarm.engine import kernel_is_cached as c; print(c(), c(True))"
+    warm = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
+    assert warm.stdout.split()[0] == "True", warm.stderr
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "empty")}
+    cold = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env)
+    assert cold.stdout.split() == ["False", "False"], cold.stderr

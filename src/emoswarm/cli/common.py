@@ -60,3 +60,11 @@ def check_out_dir(out: Path, names: tuple[str, ...], force: bool) -> None:
             raise ConfigError(
                 f"--out {out}: {out / name} already exists; pass --force to overwrite it"
             )
+
+
+def say_if_compiling(record: bool = False) -> None:
+    """On stderr, before the first run after install: the kernel compiles (some 20 s)."""
+    from emoswarm.engine import kernel_is_cached
+
+    if not kernel_is_cached(record):
+        click.echo("compiling the kernel (first run only) ...", err=True)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from emoswarm.cli.common import parse_sets, seed_option, set_option
+from emoswarm.cli.common import parse_sets, say_if_compiling, seed_option, set_option
 from emoswarm.study.experiment import Study
 
 
@@ -61,6 +61,7 @@ def reproduce(
     if sensitivity:
         words += ["--sensitivity", "--sensitivity-runs", str(sensitivity_runs)]
     command = shlex.join(words)
+    say_if_compiling()
     result = run_reproduction(
         study,
         out,

@@ -13,6 +13,7 @@ import tomli_w
 from emoswarm.cli.common import (
     check_out_dir,
     parse_sets,
+    say_if_compiling,
     seed_option,
     set_option,
     split_heuristics,
@@ -92,6 +93,7 @@ def run(
         raise ConfigError("--record needs --out: records are written to OUT/records/")
     if out is not None:
         check_out_dir(out, ("runs.parquet", "config.toml", "run.toml", "records"), force)
+    say_if_compiling(record > 0)
     results = [
         simulate_result(cfg, h, runs, seed, record=record, threads=threads, progress=progress)
         for cfg, h in resolved

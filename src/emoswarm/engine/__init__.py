@@ -27,6 +27,7 @@ __all__ = [
     "State",
     "UNITS_PER_PREY",
     "as_runs",
+    "kernel_is_cached",
     "make_params",
     "run_batch",
 ]
@@ -41,6 +42,26 @@ MAX_PATCH_COVER = 0.45
 SWARM_ROBOTS = 200_000
 # Cells per axis of any grid, at most (the CSR index of a grid holds cells**2 + 1 int32).
 MAX_CELLS = 2048
+
+
+def kernel_is_cached(record: bool = False) -> bool:
+    """Whether the next batch finds the compiled kernel ready (in this process or in Numba's
+    on-disk cache); False means it compiles first, some 20 s on a first run after install.
+
+    ``record``: also the recorded path (``run_batch(record=K)``), which compiles on its own.
+    """
+    entries = [kernel.simulate_runs] + ([kernel.simulate_run] if record else [])
+    try:
+        for disp in entries:
+            if disp.signatures:
+                continue  # compiled or loaded in this process already
+            codegen = disp.targetctx.codegen()
+            index = disp._cache._cache_file._load_index()  # {} when stale or absent
+            if not any(disp._cache._index_key(key[0], codegen) == key for key in index):
+                return False
+    except Exception:  # noqa: BLE001 - Numba's cache internals moved: say "compiling"
+        return False
+    return True
 
 
 def make_params(config: Config, heuristic: Heuristic) -> Params:
