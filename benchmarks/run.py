@@ -1,16 +1,21 @@
-"""``make bench``: the three benchmarks of emoswarm's engine, written to benchmarks/RESULTS.md.
+"""``make bench``: the benchmarks of emoswarm's engine, written to benchmarks/RESULTS.md.
 
 1. The floor: the paper's whole study (2 scenarios x 3 heuristics x 500 runs x 60 robots x
-   1500 steps) against a bare Numba random walk of the same runs, robots and steps.
+   1500 steps) against a bare Numba random walk of the same runs, robots and steps, on the
+   engine's own hash, in float32 with libm cosf/sinf (benchmarks/floor.py); and the fixed
+   cost of a step: one robot that never finds prey, ns per step on one thread.
 2. Mesa: the same rules as a Mesa 3 model (benchmarks/mesa_model.py), ns per robot-step
    against the engine's, and a two-sample KS test of removed_pct per cell (100 runs each).
 3. Scale: one field of N = 1e3 .. 1e6 robots at the paper's densities (benchmarks/scale.py),
    ns per robot-step, wall time and state memory per robot from peak RSS, each N in a fresh
    process; a log-log plot in benchmarks/scaling.png.
+4. Compiling: wall time from a fresh interpreter to the first result (one paper-a run),
+   with an empty Numba cache (cold: the first run after install) and then with it filled.
 
 Every figure is measured in this run; times are medians of ``--repeats`` (the floor and the
-study interleaved), and the figures that matter are ratios. ``--quick`` shrinks everything
-(for a smoke test; its figures are not the benchmark's).
+study interleaved), and the figures that matter are ratios. The report opens with each
+figure against its goal. ``--quick`` shrinks everything (for a smoke test; its figures are
+not the benchmark's).
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ import platform
 import resource
 import subprocess
 import sys
+import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from datetime import UTC, datetime
@@ -89,11 +95,27 @@ def bench_floor(runs: int, repeats: int) -> dict:
         "engine_s": float(np.median(te)),
         "all": {"floor64": t64, "floor32": t32, "engine": te},
     }
+    out["step_ns"] = fixed_step_ns(steps=20_000 if runs < 100 else 200_000, repeats=repeats)
     out["ratio64"] = out["engine_s"] / out["floor64_s"]
     out["ratio32"] = out["engine_s"] / out["floor32_s"]
     for k in ("floor64", "floor32", "engine"):
         out[f"{k}_ns"] = out[f"{k}_s"] / robot_steps * 1e9
     return out
+
+
+def fixed_step_ns(steps: int, repeats: int) -> float:
+    """ns per step of one robot that never finds prey, on one thread: the cost of a step
+    that does not depend on the robots (the stages' calls, the per-patch loops)."""
+    config = load_scenario(
+        "paper-a", {"steps": steps, "robots.count": 1, "release.points": [[-1e4, -1e4]]}
+    )
+    run_batch(config.replace({"steps": 10}), BUILTIN["rs"], 1, threads=1)
+    times = []
+    for _ in range(max(3, repeats)):
+        t0 = time.process_time()
+        run_batch(config, BUILTIN["rs"], 4, threads=1)
+        times.append((time.process_time() - t0) / (4 * steps) * 1e9)
+    return float(np.median(times))
 
 
 # --------------------------------------------------------------------------- 2. Mesa
@@ -210,7 +232,76 @@ def plot_scale(rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
+# --------------------------------------------------------------------------- 4. compiling
+
+FIRST_RESULT = (
+    "import time; t0 = time.perf_counter(); import emoswarm; "
+    "emoswarm.simulate('paper-a', runs=1); print(time.perf_counter() - t0)"
+)
+
+
+def bench_compile() -> dict:
+    """Seconds from a fresh interpreter to one paper-a run: empty Numba cache, then filled."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        times = []
+        for _ in range(2):
+            out = subprocess.run(
+                [sys.executable, "-c", FIRST_RESULT], env=env, check=True, capture_output=True
+            )
+            times.append(float(out.stdout.decode().split()[-1]))
+    return {"cold_s": times[0], "warm_s": times[1]}
+
+
 # --------------------------------------------------------------------------- report
+
+#: The goals (issue 9 and 10.17), each (figure, goal, test of the measured value).
+GOALS = {
+    "study_over_floor32": ("study / float32 floor", "at most 1.3", lambda v: v <= 1.3),
+    "step_ns": (
+        "fixed cost of a step (one robot, one thread)",
+        "at most 250 ns",
+        lambda v: v <= 250,
+    ),
+    "mesa_speedup": (
+        "Mesa / emoswarm per robot-step, one core",
+        "at least 150x",
+        lambda v: v >= 150,
+    ),
+    "million_s": ("1e6 robots x 1500 steps, wall", "under 40 s", lambda v: v < 40),
+    "scale_ratio": ("ns per robot-step, N = 1e6 / N = 1e3", "at most 2", lambda v: v <= 2),
+    "bytes": ("State bytes per robot", "under 100 B", lambda v: v < 100),
+}
+
+
+def goals_table(floor: dict, mesa: dict, scale: list[dict], compiling: dict) -> list[str]:
+    big = max(scale, key=lambda r: r["n"])
+    measured = {
+        "study_over_floor32": (floor["ratio32"], f"{floor['ratio32']:.2f}"),
+        "step_ns": (floor["step_ns"], f"{floor['step_ns']:.0f} ns"),
+        "mesa_speedup": (mesa["speedup"], f"{mesa['speedup']:.0f}x"),
+        "million_s": (big["wall_s"] if big["n"] >= 1_000_000 else float("nan"), ""),
+        "scale_ratio": (big["ns"] / scale[0]["ns"], f"{big['ns'] / scale[0]['ns']:.2f}"),
+        "bytes": (big["state_bytes_per_robot"], f"{big['state_bytes_per_robot']:.0f} B"),
+    }
+    v = measured["million_s"][0]
+    measured["million_s"] = (
+        v,
+        f"{v:.1f} s on {big['threads']} thread(s)" if v == v else f"not run (N <= {big['n']:,})",
+    )
+    lines = ["| figure | measured | goal | met |", "|---|---|---|---|"]
+    for key, (label, goal, ok) in GOALS.items():
+        value, text = measured[key]
+        met = "n/a" if value != value else ("yes" if ok(value) else "**no**")
+        lines.append(f"| {label} | {text} | {goal} | {met} |")
+    lines.append(
+        f"| time to the first result (one paper-a run, fresh interpreter) | "
+        f"{compiling['cold_s']:.1f} s cold, {compiling['warm_s']:.1f} s warm | (reported) | |"
+    )
+    return lines
+
+
+# --------------------------------------------------------------------------- report (body)
 
 
 def machine() -> dict:
@@ -229,7 +320,9 @@ def machine() -> dict:
     }
 
 
-def report(m: dict, floor: dict, mesa: dict, scale: list[dict], quick: bool) -> str:
+def report(
+    m: dict, floor: dict, mesa: dict, scale: list[dict], compiling: dict, quick: bool
+) -> str:
     lines = ["# Benchmarks", ""]
     if quick:
         lines += ["**--quick run: reduced sizes, not the benchmark's figures.**", ""]
@@ -239,23 +332,32 @@ def report(m: dict, floor: dict, mesa: dict, scale: list[dict], quick: bool) -> 
         f"at the start {m['load_average'][0]:.1f}; Python {m['python']}, NumPy {m['numpy']}, "
         f"Numba {m['numba']}, Mesa {m['mesa']}. Medians of the repeats; ratios are what count.",
         "",
+        "## The figures against their goals",
+        "",
+        *goals_table(floor, mesa, scale, compiling),
+        "",
         "## 1. The paper's study against the random-walk floor",
         "",
         f"{len(SCENARIOS)} scenarios x {len(HEURISTICS)} heuristics x {floor['runs_per_cell']} "
         f"runs x 60 robots x 1500 steps = {floor['robot_steps']:.3g} robot-steps, parallel over "
-        "runs. The floor (benchmarks/floor.py) only walks: one xorshift64* draw, a libm cosine "
-        "and sine and a position update per robot per step.",
+        "runs. The floor (benchmarks/floor.py) only walks: per robot per step one draw of the "
+        "engine's own counter hash, a libm cosine and sine of the heading and a position "
+        "update. The engine draws its headings as polynomials of the hash bits instead "
+        '(MODEL.md, "Headings") and keeps positions in float64.',
         "",
         "| kernel | wall s (median) | ns per robot-step | engine / this |",
         "|---|---|---|---|",
-        f"| floor, float64 (the engine's precision) | {floor['floor64_s']:.2f} | "
-        f"{floor['floor64_ns']:.1f} | **{floor['ratio64']:.2f}** |",
-        f"| floor, float32 | {floor['floor32_s']:.2f} | {floor['floor32_ns']:.1f} | "
-        f"{floor['ratio32']:.2f} |",
+        f"| floor, float32 (cosf, sinf): the floor | {floor['floor32_s']:.2f} | "
+        f"{floor['floor32_ns']:.1f} | **{floor['ratio32']:.2f}** |",
+        f"| floor, float64 (cos, sin) | {floor['floor64_s']:.2f} | {floor['floor64_ns']:.1f} | "
+        f"{floor['ratio64']:.2f} |",
         f"| emoswarm study | {floor['engine_s']:.2f} | {floor['engine_ns']:.1f} | 1 |",
         "",
-        f"Goal: engine / floor at most 1.5; measured {floor['ratio64']:.2f} against the float64 "
-        f"floor. All repeats (s): {json.dumps(floor['all'])}.",
+        f"Goal: engine / float32 floor at most 1.3; measured {floor['ratio32']:.2f}. "
+        f"All repeats (s): {json.dumps(floor['all'])}.",
+        "",
+        f"Fixed cost of a step (one robot that never finds prey, one thread, CPU time): "
+        f"{floor['step_ns']:.0f} ns per step (goal at most 250 ns).",
         "",
         "## 2. Against the same rules written in Mesa 3",
         "",
@@ -266,7 +368,7 @@ def report(m: dict, floor: dict, mesa: dict, scale: list[dict], quick: bool) -> 
         "|---|---|",
         f"| Mesa 3 | {mesa['mesa_ns']:.0f} |",
         f"| emoswarm | {mesa['engine_ns']:.1f} |",
-        f"| **Mesa / emoswarm** | **{mesa['speedup']:.0f}x** (goal 1000x) |",
+        f"| **Mesa / emoswarm** | **{mesa['speedup']:.0f}x** (goal at least 150x) |",
         "",
         "Independent implementations: removed_pct per cell, two-sample Kolmogorov-Smirnov "
         "(scipy.stats.ks_2samp); the same distribution is not rejected where p > 0.01.",
@@ -304,31 +406,45 @@ def report(m: dict, floor: dict, mesa: dict, scale: list[dict], quick: bool) -> 
     lines += [
         "",
         "Goals: ns per robot-step within 2x from 1e3 to 1e6; 1e6 robots x 1500 steps under "
-        "60 s; under 100 bytes per robot. Plot: `benchmarks/scaling.png`.",
+        "40 s; under 100 bytes per robot. Plot: `benchmarks/scaling.png`.",
+        "",
+        "## 4. Time to the first result",
+        "",
+        "A fresh interpreter imports emoswarm and computes one paper-a run (`emoswarm."
+        "simulate('paper-a', runs=1)`), first with an empty Numba cache (a fresh "
+        "NUMBA_CACHE_DIR: the first run after install compiles the kernel), then again with "
+        "the cache it filled.",
+        "",
+        "| cache | seconds to the first result |",
+        "|---|---|",
+        f"| cold (compiles) | {compiling['cold_s']:.1f} |",
+        f"| warm (loads) | {compiling['warm_s']:.1f} |",
         "",
         *WHERE_THE_TIME_GOES,
     ]
     return "\n".join(lines)
 
 
-# Not measured by this script: from perf and gdb samples of long runs on one thread (Dec 2026).
+# Not measured by this script: from perf samples of long runs on one thread (Dec 2026).
 WHERE_THE_TIME_GOES = [
     "## Where the remaining time goes",
     "",
-    "Profiled with perf on one thread (not re-measured by this script). For the paper's 60 "
-    "robots most of the time is libm's sincos for the random-walk headings, the floor's own "
-    "cost, and the stages' loops over the robots. A fixed cost per step remains, about 210 ns "
-    "per step per core (a one-robot swarm that never finds prey), down from about 1000 ns: "
-    "it was Numba's atomic reference counting (NRT_incref / NRT_decref, found by matching "
-    "perf's hot addresses to those functions), which the stages now avoid by taking their "
-    "arrays as arguments and compiling as functions of their own; the graze stage keeps some "
-    "12 reference pairs per step. For one swarm of 1e6 robots the State (86 B per robot) no "
-    "longer fits in cache and each stage streams it, which is where the rise in ns per "
-    "robot-step with N comes from. The Mesa goal (1000x) is out of reach of any kernel that "
-    "draws a heading with libm: the float64 floor itself is only about 100 times faster per "
-    "core than the Mesa model. The parallel step for one big swarm (kernel.swarm_step, used "
-    "from 200 000 robots when a batch has fewer runs than threads) gains little on a shared "
-    "machine (three barriers per step), so the scale table is measured on one thread.",
+    "Profiled with perf on one thread (not re-measured by this script). The engine draws a "
+    "random-search heading as a unit vector straight from the 64 bits of its hash: the top 53 "
+    "bits give an angle in the first octant whose sine and cosine are two degree-13/14 "
+    "polynomials, the low 3 bits pick the octant (no libm call, no branch), so a heading "
+    "costs less than the floor's cosf and sinf. What is left above the floor for the paper's "
+    "60 robots is the stages' loops over the robots (detection, grazing, emotions, invites) "
+    "and a fixed cost per step of some 200 ns: the stages' calls and their loops over the "
+    "patches. The fixed cost was about 1000 ns until the stages took their arrays as "
+    "arguments (Numba's atomic reference counting of the state's arrays, NRT_incref / "
+    "NRT_decref); a stage that returns early keeps those counts, so the one conditional stage "
+    "(binning the inviters) is guarded by its caller. For one swarm of 1e6 robots the State "
+    "(86 B per robot) no longer fits in cache and each stage streams it, which is where the "
+    "rise in ns per robot-step with N comes from. The parallel step for one big swarm "
+    "(kernel.swarm_step, used from 200 000 robots when a batch has fewer runs than threads) "
+    "gains little on a shared machine (barriers each step), so the scale table is measured "
+    "on one thread.",
     "",
 ]
 
@@ -357,7 +473,9 @@ def main() -> None:
     print(json.dumps(m), flush=True)
     print("1. floor ...", flush=True)
     floor = bench_floor(runs=20 if q else 500, repeats=1 if q else args.repeats)
-    print(f"  engine / floor64 = {floor['ratio64']:.2f}", flush=True)
+    print(
+        f"  engine / floor32 = {floor['ratio32']:.2f}, step {floor['step_ns']:.0f} ns", flush=True
+    )
     print("2. mesa ...", flush=True)
     mesa = bench_mesa(runs=10 if q else 100, steps=300 if q else 1500, workers=os.cpu_count() or 1)
     print(f"  Mesa / engine per robot-step = {mesa['speedup']:.0f}", flush=True)
@@ -365,7 +483,10 @@ def main() -> None:
     sizes = [1000, 10_000] if q else [1000, 10_000, 100_000, 1_000_000]
     scale = bench_scale(sizes, 300 if q else 1500, "hl", args.scale_threads)
     plot_scale(scale, HERE / "scaling.png")
-    text = report(m, floor, mesa, scale, q)
+    print("4. compiling ...", flush=True)
+    compiling = bench_compile()
+    print(f"  cold {compiling['cold_s']:.1f} s, warm {compiling['warm_s']:.1f} s", flush=True)
+    text = report(m, floor, mesa, scale, compiling, q)
     args.out.write_text(text, encoding="utf-8")
     print(text)
 
