@@ -62,7 +62,7 @@ def reference_step(p: Params, s0: State, key: np.uint64, t: int) -> State:
     l = p.step_length
 
     # 1. listen to the invites of the previous step, then move
-    inviters = s0.inviters[: int(s0.tally[T_INVITERS])]
+    inviters = np.flatnonzero(s0.inviting)
     for i in range(n):
         if b[i] not in (RANDOM_SEARCH, DIRECTED_SEARCH):
             continue
@@ -158,7 +158,6 @@ def reference_step(p: Params, s0: State, key: np.uint64, t: int) -> State:
     in_states = (p.invite_mask >> state) & 1 == 1
     s.inviting[:] = g & (b == GRAZING) & in_states
     who = np.flatnonzero(s.inviting)
-    s.inviters[: who.size] = who
     s.tally[T_INVITERS] = who.size
     s.tally[T_INVITE_STEPS] += who.size
     return s

@@ -30,9 +30,6 @@ def assert_same(kernel_state, ref_state, t):
     for name, a, b in zip(kernel_state._fields, kernel_state, ref_state, strict=True):
         if name in SCRATCH:  # scratch space of a step, not state
             continue
-        if name == "inviters":
-            n = int(ref_state.tally[0])
-            a, b = a[:n], b[:n]
         assert np.array_equal(a, b), f"step {t}: {name} differs\nkernel {a}\nref    {b}"
 
 

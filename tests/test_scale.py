@@ -56,8 +56,6 @@ def test_kernel_matches_reference_on_a_many_celled_field(heuristic):
         for name, a, b in zip(s._fields, s, expected, strict=True):
             if name in SCRATCH:
                 continue
-            if name == "inviters":
-                a, b = a[: int(expected.tally[0])], b[: int(expected.tally[0])]
             assert np.array_equal(a, b), f"step {t}: {name} differs"
         seen_inviting |= bool(s.inviting.any())
         seen_grazing |= bool((s.behaviour == kernel.GRAZING).any())

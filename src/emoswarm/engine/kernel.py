@@ -9,10 +9,10 @@ A step is, in this order (MODEL.md, "Timing"):
    robot that now stands on a patch with prey left settles there to graze.
 3. ``graze``: settled robots remove up to R_G each, never past their capacity nor past what the
    patch holds; a full robot shuts down.
-4. ``update_emotions``: hunger falls after grazing and rises otherwise; loneliness falls when
-   grazing in company and rises otherwise; both stay in [1, 100].
-5. ``decide_invites``: a robot that grazed this step invites when its emotional state is one of
-   its heuristic's; the invite is heard at the next step (synchronous update).
+4. ``emotions_and_invites``: hunger falls after grazing and rises otherwise; loneliness falls
+   when grazing in company and rises otherwise; both stay in [1, 100]. Then a robot that
+   grazed this step invites when its emotional state is one of its heuristic's; the invite is
+   heard at the next step (synchronous update). ``tally_invites`` counts the invites.
 
 All state lives in the arrays of a :class:`State`; parameters in a :class:`Params`. The stages
 know nothing of files, plots or the command line. Prey amounts (contents, loads, rates,
@@ -144,7 +144,6 @@ class State(NamedTuple):
     patch: np.ndarray  # int32[robots], patch being grazed, -1 if none
     grazed: np.ndarray  # bool[robots], removed prey in this step
     inviting: np.ndarray  # bool[robots], broadcasting in this step (heard at the next)
-    inviters: np.ndarray  # int32[robots], first tally[T_INVITERS] entries: who broadcast
     prey_x: np.ndarray  # float64[patches]
     prey_y: np.ndarray
     prey_left: np.ndarray  # float64[patches], content left (units)
@@ -285,7 +284,6 @@ def initial_state(p: Params, key: uint64) -> State:
         np.full(n, -1, np.int32),  # patch
         np.zeros(n, np.bool_),  # grazed
         np.zeros(n, np.bool_),  # inviting
-        np.zeros(n, np.int32),  # inviters
         prey_x,
         prey_y,
         p.patch_content.copy(),  # prey_left
@@ -615,7 +613,7 @@ def _serve_contested(
 
 
 @njit(cache=True)
-def update_emotions(
+def emotions_and_invites(
     p: Params,
     lo: int,
     hi: int,
@@ -623,6 +621,7 @@ def update_emotions(
     grazed: np.ndarray,
     hunger: np.ndarray,
     loneliness: np.ndarray,
+    inviting: np.ndarray,
     x: np.ndarray,
     y: np.ndarray,
     patch: np.ndarray,
@@ -631,22 +630,29 @@ def update_emotions(
     graze_start: np.ndarray,
     graze_items: np.ndarray,
 ) -> None:
-    """Stage 4 for robots lo..hi-1: the hunger and loneliness update rules, both in [1, 100].
+    """Stages 4 and 5 for robots lo..hi-1: hunger and loneliness, then the invite decision.
 
     "Increase or decrease H ... depending on whether a robot has grazed prey in the current
     time step or not." "Increase or decrease L ... depending on whether a grazing robot is
     within a certain proximity of other grazing robots. Keep increasing L when the robot is
-    not grazing in the current time step." Shut-down robots no longer update.
+    not grazing in the current time step." Both stay in [1, 100]. Shut-down robots no longer
+    update. Company is looked for among the robots that grazed on patch[i] or on a patch near
+    it (State.near_*: centres within company_radius + 2 radii).
 
-    Company is looked for among the robots that grazed on patch[i] or on a patch near it
-    (State.near_*: centres within company_radius + 2 radii).
+    Then a robot that grazed this step and is not full invites when its emotional state (with
+    this step's H and L) is one of its heuristic's. (One loop for both: robot i's decision
+    reads only its own entries, and the update reads no entry that the loop writes.)
     """
     c2 = p.company_radius * p.company_radius
     count = p.company_count
     h_up, h_down = p.hunger_up, p.hunger_down
     l_up, l_down = p.loneliness_up, p.loneliness_down
+    mask = p.invite_mask
+    high, h_thr, l_thr = p.boundary_high, p.hunger_threshold, p.loneliness_threshold
     for i in range(lo, hi):
-        if behaviour[i] == SHUT_DOWN:
+        b = behaviour[i]
+        if b == SHUT_DOWN:
+            inviting[i] = False
             continue
         if grazed[i]:
             h = hunger[i] - h_down
@@ -660,8 +666,14 @@ def update_emotions(
         else:
             h = hunger[i] + h_up
             lv = loneliness[i] + l_up
-        hunger[i] = min(100.0, max(1.0, h))
-        loneliness[i] = min(100.0, max(1.0, lv))
+        h = min(100.0, max(1.0, h))
+        lv = min(100.0, max(1.0, lv))
+        hunger[i] = h
+        loneliness[i] = lv
+        inv = False
+        if grazed[i] and b == GRAZING:
+            inv = (mask >> emotional_state(high, h_thr, l_thr, h, lv)) & 1 == 1
+        inviting[i] = inv
 
 
 @njit(inline="always", cache=True)
@@ -713,27 +725,17 @@ def emotional_state(
 
 
 @njit(cache=True)
-def decide_invites(
+def tally_invites(
     p: Params,
-    grazed: np.ndarray,
-    behaviour: np.ndarray,
-    hunger: np.ndarray,
-    loneliness: np.ndarray,
     inviting: np.ndarray,
-    inviters: np.ndarray,
     tally: np.ndarray,
+    graze_start: np.ndarray,
+    graze_items: np.ndarray,
 ) -> None:
-    """Stage 5: a robot that grazed this step and is not full invites in its heuristic's states."""
-    mask = p.invite_mask
-    high, h_thr, l_thr = p.boundary_high, p.hunger_threshold, p.loneliness_threshold
+    """The invites of this step, counted among the robots settled on a patch (only they invite)."""
     n_inv = 0
-    for i in range(behaviour.shape[0]):
-        inv = False
-        if grazed[i] and behaviour[i] == GRAZING:
-            inv = (mask >> emotional_state(high, h_thr, l_thr, hunger[i], loneliness[i])) & 1 == 1
-        inviting[i] = inv
-        if inv:
-            inviters[n_inv] = i
+    for q in range(graze_start[graze_start.shape[0] - 1]):
+        if inviting[graze_items[q]]:
             n_inv += 1
     tally[T_INVITERS] = n_inv
     tally[T_INVITE_STEPS] += n_inv
@@ -764,10 +766,10 @@ def _snapshot(s: State, rec: tuple, t: int) -> None:
 # --------------------------------------------------------------------------- the step, generated
 
 #: The stages of a step, in order.
-STEP = (bin_inviters, move_and_detect, graze, update_emotions, decide_invites)
+STEP = (bin_inviters, move_and_detect, graze, emotions_and_invites, tally_invites)
 #: Stages in which robot i writes only its own entries and reads only entries that the stage
 #: does not write: swarm_step splits them over the threads in chunks of robots.
-PER_ROBOT = (move_and_detect, update_emotions)
+PER_ROBOT = (move_and_detect, emotions_and_invites)
 #: Stages that run only when a condition holds, tested by the caller: a stage that returns
 #: early keeps Numba's references to its arrays, an atomic operation each, in every step.
 WHEN = {bin_inviters: "tally[T_INVITERS] > 0"}
