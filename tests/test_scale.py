@@ -67,7 +67,7 @@ def test_parallel_swarm_step_gives_the_sequential_run():
     p = make_params(config, BUILTIN["rsii"])
     seq_curve = np.zeros(p.steps)
     par_curve = np.zeros(p.steps)
-    seq = kernel.simulate_run(p, 11, 2, seq_curve, False, kernel.empty_record())
+    seq = kernel.simulate_run(p, 11, 2, seq_curve)
     par = kernel.simulate_swarm(p, 11, 2, par_curve, 16)
     assert seq[0] > 0 and seq[1] > 0  # prey removed, invites sent
     assert np.array_equal(seq, par)

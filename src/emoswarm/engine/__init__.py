@@ -50,7 +50,7 @@ def kernel_is_cached(record: bool = False) -> bool:
 
     ``record``: also the recorded path (``run_batch(record=K)``), which compiles on its own.
     """
-    entries = [kernel.simulate_runs] + ([kernel.simulate_run] if record else [])
+    entries = [kernel.simulate_runs] + ([kernel.record_run] if record else [])
     try:
         for disp in entries:
             if disp.signatures:
@@ -303,7 +303,7 @@ def _record(p: Params, seed: int, run: int) -> Record:
         np.zeros((1, k)),
     )
     curve = np.zeros(p.steps)
-    kernel.simulate_run(p, seed, run, curve, True, rec)
+    kernel.record_run(p, seed, run, curve, rec)
     x, y, b, inv, h, lo, load, prey, px, py = rec
     load /= UNITS_PER_PREY
     prey /= UNITS_PER_PREY

@@ -597,16 +597,27 @@ def _serve_contested(
     tally: np.ndarray,
 ) -> None:
     """Serve the robots ``items[a:b]`` settled on patch k (index order), in share order, until empty."""
-    who = items[a:b]
+    m = b - a
+    order = np.empty(m, np.int32)  # robots of items[a:b], in the order they are served
+    for c in range(m):
+        order[c] = items[a + c]
     if p.share_random:
-        order_key = np.empty(who.shape[0])
-        for c in range(who.shape[0]):
-            order_key[c] = uniform(key, uint64(step), who[c], STREAM_SHARE)
-        order = np.argsort(order_key, kind="mergesort")
-    else:
-        order = np.arange(who.shape[0])
-    for q in order:
-        i = who[q]
+        # Sorted by their draws, ties by index (a stable insertion sort: the robots sharing a
+        # patch are few, and Numba's generic argsort cost seconds of compile time).
+        draws = np.empty(m)
+        for c in range(m):
+            draws[c] = uniform(key, uint64(step), order[c], STREAM_SHARE)
+        for c in range(1, m):
+            d, i = draws[c], order[c]
+            e = c
+            while e > 0 and draws[e - 1] > d:
+                draws[e] = draws[e - 1]
+                order[e] = order[e - 1]
+                e -= 1
+            draws[e] = d
+            order[e] = i
+    for c in range(m):
+        i = order[c]
         want = min(p.graze_rate, p.capacity - load[i], prey_left[k])
         if want > 0.0:
             _take(load, grazed, prey_left, tally, i, k, want)
@@ -743,6 +754,7 @@ def tally_invites(
 
 @njit(cache=True)
 def _snapshot(s: State, rec: tuple, t: int) -> None:
+    """Row t of a record: the robots' and the patches' state (explicit loops compile fast)."""
     rx, ry, rb, rinv, rh, rl, rload, rprey = (
         rec[0],
         rec[1],
@@ -753,14 +765,16 @@ def _snapshot(s: State, rec: tuple, t: int) -> None:
         rec[6],
         rec[7],
     )
-    rx[t] = s.x
-    ry[t] = s.y
-    rb[t] = s.behaviour
-    rinv[t] = s.inviting
-    rh[t] = s.hunger
-    rl[t] = s.loneliness
-    rload[t] = s.load
-    rprey[t] = s.prey_left
+    for i in range(s.x.shape[0]):
+        rx[t, i] = s.x[i]
+        ry[t, i] = s.y[i]
+        rb[t, i] = s.behaviour[i]
+        rinv[t, i] = s.inviting[i]
+        rh[t, i] = s.hunger[i]
+        rl[t, i] = s.loneliness[i]
+        rload[t, i] = s.load[i]
+    for k in range(s.prey_left.shape[0]):
+        rprey[t, k] = s.prey_left[k]
 
 
 # --------------------------------------------------------------------------- the step, generated
@@ -798,6 +812,35 @@ def _lines(indent: str, parallel: bool) -> str:
     return out
 
 
+def _run(name: str, unpack: str, seq: str, record: bool) -> str:
+    """A whole run; with ``record``, also the state before the first step and after each."""
+    rec = ", rec" if record else ""
+    out = (
+        f"def {name}(p, seed, run, curve{rec}):\n"
+        '    """One whole run; fills curve[t] with the prey units removed after step t+1 and\n'
+        + (
+            "    returns the tallies; rec receives the state before the first step and after"
+            ' each."""\n'
+            if record
+            else '    returns the tallies."""\n'
+        )
+        + "    key = run_key(seed, run)\n"
+        "    s = initial_state(p, key)\n" + unpack + "    n = p.robots\n"
+        "    half = 0.5 * p.patch_content.sum()\n"
+        "    steps_to_half = -1.0\n"
+    )
+    if record:
+        out += "    _snapshot(s, rec, 0)\n    rec[8][0] = prey_x\n    rec[9][0] = prey_y\n"
+    out += (
+        "    for t in range(p.steps):\n" + seq + "        curve[t] = tally[T_REMOVED]\n"
+        "        if steps_to_half < 0 and tally[T_REMOVED] >= half:\n"
+        "            steps_to_half = t + 1.0\n"
+    )
+    if record:
+        out += "        _snapshot(s, rec, t + 1)\n"
+    return out + "    return _tallies(tally, steps_to_half)\n"
+
+
 def _generate() -> str:
     unpack = f"    {', '.join(State._fields)} = s\n"
     one = _lines("    ", parallel=False)
@@ -810,25 +853,10 @@ def _generate() -> str:
         + "    n = p.robots\n"
         + one
         + "\n\n"
-        "def simulate_run(p, seed, run, curve, record, rec):\n"
-        '    """One whole run; fills curve[t] with the prey units removed after step t+1 and\n'
-        "    returns the tallies. With record set, rec receives the state before the first step\n"
-        '    and after each."""\n'
-        "    key = run_key(seed, run)\n"
-        "    s = initial_state(p, key)\n" + unpack + "    n = p.robots\n"
-        "    half = 0.5 * p.patch_content.sum()\n"
-        "    steps_to_half = -1.0\n"
-        "    if record:\n"
-        "        _snapshot(s, rec, 0)\n"
-        "        rec[8][0] = prey_x\n"
-        "        rec[9][0] = prey_y\n"
-        "    for t in range(p.steps):\n" + seq + "        curve[t] = tally[T_REMOVED]\n"
-        "        if steps_to_half < 0 and tally[T_REMOVED] >= half:\n"
-        "            steps_to_half = t + 1.0\n"
-        "        if record:\n"
-        "            _snapshot(s, rec, t + 1)\n"
-        "    return _tallies(tally, steps_to_half)\n"
-        "\n\n"
+        + _run("simulate_run", unpack, seq, record=False)
+        + "\n\n"
+        + _run("record_run", unpack, seq, record=True)
+        + "\n\n"
         "def swarm_step(p, s, key, t, chunks):\n"
         '    """One time step of one big swarm: the PER_ROBOT stages split in chunks over the\n'
         '    threads, the others sequential; the same result as step."""\n'
@@ -861,6 +889,7 @@ def _tallies(tally: np.ndarray, steps_to_half: float) -> np.ndarray:
 
 step = njit(cache=True)(_CALLERS["step"])
 simulate_run = njit(cache=True)(_CALLERS["simulate_run"])
+record_run = njit(cache=True)(_CALLERS["record_run"])
 swarm_step = njit(cache=True, parallel=True)(_CALLERS["swarm_step"])
 
 
@@ -868,9 +897,10 @@ swarm_step = njit(cache=True, parallel=True)(_CALLERS["swarm_step"])
 def simulate_runs(p: Params, seed: int, runs: np.ndarray, curves: np.ndarray) -> np.ndarray:
     """Many runs in parallel: row q of the result is run ``runs[q]``'s tallies."""
     out = np.empty((runs.shape[0], 5))
-    rec = empty_record()
     for q in prange(runs.shape[0]):
-        out[q] = simulate_run(p, seed, runs[q], curves[q], False, rec)
+        tallies = simulate_run(p, seed, runs[q], curves[q])
+        for c in range(5):
+            out[q, c] = tallies[c]
     return out
 
 
@@ -887,19 +917,3 @@ def simulate_swarm(p: Params, seed: int, run: int, curve: np.ndarray, chunks: in
         if steps_to_half < 0 and s.tally[T_REMOVED] >= half:
             steps_to_half = t + 1.0
     return _tallies(s.tally, steps_to_half)
-
-
-@njit(cache=True)
-def empty_record() -> tuple:
-    return (
-        np.zeros((1, 1)),
-        np.zeros((1, 1)),
-        np.zeros((1, 1), np.int8),
-        np.zeros((1, 1), np.bool_),
-        np.zeros((1, 1)),
-        np.zeros((1, 1)),
-        np.zeros((1, 1)),
-        np.zeros((1, 1)),
-        np.zeros((1, 1)),
-        np.zeros((1, 1)),
-    )
