@@ -40,7 +40,7 @@ def cell_of(v: float, scale: float, nc: int) -> int:
     return int(c)
 
 
-@njit(cache=True)
+@njit(inline="always", cache=True)  # inlined: a call with arrays costs reference counts
 def bin_points(
     xs: np.ndarray,
     ys: np.ndarray,
@@ -54,7 +54,8 @@ def bin_points(
     """Counting sort of the points ``idx[:n]`` into the cells: fills ``start`` and ``items``."""
     scale = nc / size
     cells = nc * nc
-    start[: cells + 1] = 0
+    for c in range(cells + 1):  # (a loop, not a slice: a slice takes a reference)
+        start[c] = 0
     for q in range(n):
         i = idx[q]
         start[cell_of(ys[i], scale, nc) * nc + cell_of(xs[i], scale, nc) + 1] += 1

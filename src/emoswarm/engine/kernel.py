@@ -304,9 +304,12 @@ def initial_state(p: Params, key: uint64) -> State:
 # --------------------------------------------------------------------------- stages
 #
 # Each stage names the State fields it takes as its parameters (see the module docstring).
+# Whatever a stage calls with arrays is inline="always": a call of a compiled function with
+# arrays makes the caller take and drop a reference to each (graze kept 12 such pairs per
+# step, half the fixed cost of a step, until its helpers were inlined).
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def bin_inviters(
     p: Params,
     x: np.ndarray,
@@ -564,7 +567,7 @@ def _sort_grazers(
     start[0] = 0
 
 
-@njit(cache=True)
+@njit(inline="always", cache=True)
 def _take(
     load: np.ndarray,
     grazed: np.ndarray,
@@ -574,7 +577,7 @@ def _take(
     k: int,
     amount: float,
 ) -> None:
-    """Robot i removes ``amount`` > 0 from patch k (no branch: Numba prunes its references)."""
+    """Robot i removes ``amount`` > 0 from patch k."""
     load[i] += amount
     prey_left[k] -= amount
     tally[T_REMOVED] += amount
@@ -582,7 +585,7 @@ def _take(
     grazed[i] = True
 
 
-@njit(cache=True)
+@njit(inline="always", cache=True)
 def _serve_contested(
     p: Params,
     key: uint64,
@@ -596,31 +599,42 @@ def _serve_contested(
     prey_left: np.ndarray,
     tally: np.ndarray,
 ) -> None:
-    """Serve the robots ``items[a:b]`` settled on patch k (index order), in share order, until empty."""
-    m = b - a
-    order = np.empty(m, np.int32)  # robots of items[a:b], in the order they are served
-    for c in range(m):
-        order[c] = items[a + c]
+    """Serve the robots ``items[a:b]`` settled on patch k (index order), in share order, until empty.
+
+    With graze.share = "random" the list is sorted in place by the robots' draws (ties by
+    index), served, and sorted back into index order, which bin_inviters relies on. Nothing is
+    allocated here: an allocation's error path would keep Numba's references to the arrays
+    of the graze stage in every step.
+    """
     if p.share_random:
-        # Sorted by their draws, ties by index (a stable insertion sort: the robots sharing a
-        # patch are few, and Numba's generic argsort cost seconds of compile time).
-        draws = np.empty(m)
-        for c in range(m):
-            draws[c] = uniform(key, uint64(step), order[c], STREAM_SHARE)
-        for c in range(1, m):
-            d, i = draws[c], order[c]
-            e = c
-            while e > 0 and draws[e - 1] > d:
-                draws[e] = draws[e - 1]
-                order[e] = order[e - 1]
-                e -= 1
-            draws[e] = d
-            order[e] = i
-    for c in range(m):
-        i = order[c]
+        _insertion_sort(items, a, b, key, uint64(step), True)
+    for q in range(a, b):
+        i = items[q]
         want = min(p.graze_rate, p.capacity - load[i], prey_left[k])
         if want > 0.0:
             _take(load, grazed, prey_left, tally, i, k, want)
+    if p.share_random:
+        _insertion_sort(items, a, b, key, uint64(step), False)
+
+
+@njit(inline="always", cache=True)
+def _insertion_sort(items: np.ndarray, a: int, b: int, key: uint64, step: uint64, by_draw: bool):
+    """Sort items[a:b] in place, stably, by each robot's share draw, or by robot index.
+
+    The robots sharing a patch are few; the draws are recomputed rather than stored.
+    """
+    for c in range(a + 1, b):
+        i = items[c]
+        v = uniform(key, step, i, STREAM_SHARE) if by_draw else float(i)
+        e = c
+        while e > a:
+            j = items[e - 1]
+            w = uniform(key, step, j, STREAM_SHARE) if by_draw else float(j)
+            if w <= v:
+                break
+            items[e] = j
+            e -= 1
+        items[e] = i
 
 
 @njit(cache=True)
