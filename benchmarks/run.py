@@ -269,7 +269,7 @@ GOALS = {
         lambda v: v >= 150,
     ),
     "million_s": ("1e6 robots x 1500 steps, wall", "under 40 s", lambda v: v < 40),
-    "scale_ratio": ("ns per robot-step, N = 1e6 / N = 1e3", "at most 2", lambda v: v <= 2),
+    "scale_ratio": ("ns per robot-step, largest N / N = 1e3", "at most 2", lambda v: v <= 2),
     "bytes": ("State bytes per robot", "under 100 B", lambda v: v < 100),
 }
 
@@ -281,7 +281,10 @@ def goals_table(floor: dict, mesa: dict, scale: list[dict], compiling: dict) -> 
         "step_ns": (floor["step_ns"], f"{floor['step_ns']:.0f} ns"),
         "mesa_speedup": (mesa["speedup"], f"{mesa['speedup']:.0f}x"),
         "million_s": (big["wall_s"] if big["n"] >= 1_000_000 else float("nan"), ""),
-        "scale_ratio": (big["ns"] / scale[0]["ns"], f"{big['ns'] / scale[0]['ns']:.2f}"),
+        "scale_ratio": (
+            big["ns"] / scale[0]["ns"],
+            f"{big['ns'] / scale[0]['ns']:.2f} (N = {big['n']:,} / {scale[0]['n']:,})",
+        ),
         "bytes": (big["state_bytes_per_robot"], f"{big['state_bytes_per_robot']:.0f} B"),
     }
     v = measured["million_s"][0]
@@ -435,12 +438,15 @@ WHERE_THE_TIME_GOES = [
     "polynomials, the low 3 bits pick the octant (no libm call, no branch), so a heading "
     "costs less than the floor's cosf and sinf. What is left above the floor for the paper's "
     "60 robots is the stages' loops over the robots (detection, grazing, emotions, invites) "
-    "and a fixed cost per step of some 200 ns: the stages' calls and their loops over the "
-    "patches. The fixed cost was about 1000 ns until the stages took their arrays as "
-    "arguments (Numba's atomic reference counting of the state's arrays, NRT_incref / "
-    "NRT_decref); a stage that returns early keeps those counts, so the one conditional stage "
-    "(binning the inviters) is guarded by its caller. For one swarm of 1e6 robots the State "
-    "(86 B per robot) no longer fits in cache and each stage streams it, which is where the "
+    "and a fixed cost per step of some 100 ns: the stages' calls and their loops over the "
+    "patches. The fixed cost was about 1000 ns, then 200, while Numba's atomic reference "
+    "counting of the state's arrays (NRT_incref / NRT_decref) ran in every step: it is gone "
+    "now (the optimised LLVM of the stages holds no reference counts), because the stages "
+    "take their arrays as arguments, whatever they call with arrays is inlined, nothing in "
+    "a step allocates or has an error path (error_model='numpy' where a stage divides), and "
+    "the one conditional stage (binning the inviters) is guarded by its caller rather than "
+    "returning early. For one swarm of 1e6 robots the State "
+    "(82 B per robot) no longer fits in cache and each stage streams it, which is where the "
     "rise in ns per robot-step with N comes from. The parallel step for one big swarm "
     "(kernel.swarm_step, used from 200 000 robots when a batch has fewer runs than threads) "
     "gains little on a shared machine (barriers each step), so the scale table is measured "

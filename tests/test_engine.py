@@ -380,3 +380,22 @@ def test_kernel_is_cached_tells_a_cold_cache_from_a_warm_one(tmp_path):
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "empty")}
     cold = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env)
     assert cold.stdout.split() == ["False", "False"], cold.stderr
+
+
+def test_the_step_callers_are_generated_from_the_stages_parameters():
+    """Each stage is called once per step with the State fields its parameters name."""
+    from emoswarm.engine import kernel
+
+    for stage in kernel.STEP:
+        call = kernel._call(stage, "0", "n")
+        # step, simulate_run, record_run, and swarm_step unless it splits the stage in chunks
+        assert kernel.GENERATED.count(call) == (3 if stage in kernel.PER_ROBOT else 4)
+    for stage in kernel.PER_ROBOT:
+        assert kernel._call(stage, "c * n // chunks", "(c + 1) * n // chunks") in kernel.GENERATED
+
+    @numba.njit
+    def misnamed(p, x, position_x):
+        pass
+
+    with pytest.raises(TypeError, match="position_x"):
+        kernel._call(misnamed, "0", "n")

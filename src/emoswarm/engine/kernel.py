@@ -803,9 +803,19 @@ PER_ROBOT = (move_and_detect, emotions_and_invites)
 WHEN = {bin_inviters: "tally[T_INVITERS] > 0"}
 
 
+#: Parameters a stage may take besides State fields (``lo``, ``hi``: its robots).
+STAGE_ARGUMENTS = ("p", "key", "t", "lo", "hi")
+
+
 def _call(stage, lo: str, hi: str) -> str:
     """The call of a stage: each parameter is a State field's local of the same name."""
     names = list(inspect.signature(stage.py_func).parameters)
+    unknown = [n for n in names if n not in State._fields and n not in STAGE_ARGUMENTS]
+    if unknown:
+        raise TypeError(
+            f"stage {stage.__name__}: parameters {unknown} are neither State fields nor one "
+            f"of {STAGE_ARGUMENTS}"
+        )
     args = [{"lo": lo, "hi": hi}.get(name, name) for name in names]
     return f"{stage.__name__}({', '.join(args)})"
 
