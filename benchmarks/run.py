@@ -488,7 +488,7 @@ def main() -> None:
     print("3. scale ...", flush=True)
     sizes = [1000, 10_000] if q else [1000, 10_000, 100_000, 1_000_000]
     scale = bench_scale(sizes, 300 if q else 1500, "hl", args.scale_threads)
-    plot_scale(scale, HERE / "scaling.png")
+    plot_scale(scale, args.out.parent / "scaling.png")  # beside the report it belongs to
     print("4. compiling ...", flush=True)
     compiling = bench_compile()
     print(f"  cold {compiling['cold_s']:.1f} s, warm {compiling['warm_s']:.1f} s", flush=True)
