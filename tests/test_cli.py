@@ -135,3 +135,16 @@ def test_summary_columns_fit_long_names(tmp_path):
     col = head.index("runs")
     assert all(ln[col - 1] == " " and ln[:col].rstrip() != ln[:col] for ln in lines)
     assert len({ln.index("    2 ") for ln in lines}) == 1
+
+
+@pytest.mark.parametrize("cached", [False, True])
+def test_run_says_on_stderr_when_the_kernel_compiles(monkeypatch, cached):
+    import emoswarm.engine
+
+    monkeypatch.setattr(emoswarm.engine, "kernel_is_cached", lambda record=False: cached)
+    res = CliRunner().invoke(
+        main, ["run", "paper-a", "-n", "2", "--set", "steps=5", "--no-progress"]
+    )
+    assert res.exit_code == 0, res.output
+    assert ("compiling the kernel (first run only)" in res.stderr) == (not cached)
+    assert "compiling" not in res.stdout

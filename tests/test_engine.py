@@ -2,15 +2,22 @@
 
 from __future__ import annotations
 
+import math
+from fractions import Fraction
+
+import numba
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.stats import chisquare, kstest
 
 from conftest import small_configs
-from emoswarm.config import ConfigError, load_scenario
+from emoswarm import engine
+from emoswarm.config import Config, ConfigError, load_scenario
 from emoswarm.engine import run_batch
 from emoswarm.engine.kernel import GRAZING, SHUT_DOWN
+from emoswarm.engine.rng import STREAM_HEADING, bits, heading, run_key, step_key
 from emoswarm.heuristics import BUILTIN, STATES, Heuristic
 
 any_heuristic = st.builds(
@@ -93,6 +100,53 @@ def test_random_walk_law():
     np.testing.assert_allclose(step_len, l, rtol=1e-9)
     # headings are uniform: mean displacement is zero within error
     assert abs((rec.x[-1] - rec.x[0]).mean()) < 4 * np.sqrt(expected / 2 / robots)
+
+
+@numba.njit(cache=True)
+def _headings(seed: int, steps: int, robots: int) -> np.ndarray:
+    """The random-search unit vectors of ``robots`` robots over ``steps`` steps of one run."""
+    key = run_key(seed, 0)
+    out = np.empty((steps, robots, 2))
+    for t in range(steps):
+        hk = step_key(key, np.uint64(t))
+        for i in range(robots):
+            out[t, i, 0], out[t, i, 1] = heading(bits(hk, i, STREAM_HEADING))
+    return out
+
+
+def test_headings_are_uniform_on_the_circle():
+    """The polynomial headings (MODEL.md, "Headings") are unit vectors with a uniform angle."""
+    v = _headings(3, 500, 2000)
+    c, s = v[..., 0].ravel(), v[..., 1].ravel()
+    n = c.size
+    assert np.abs(np.hypot(c, s) - 1.0).max() < 1e-15
+    angle = np.arctan2(s, c) % (2 * np.pi)
+    assert kstest(angle / (2 * np.pi), "uniform").pvalue > 1e-3
+    counts, _ = np.histogram(angle, bins=256, range=(0, 2 * np.pi))
+    assert chisquare(counts).pvalue > 1e-3
+    # moments of a uniform angle: E cos = E sin = E cos sin = 0, E cos^2 = 1/2 (se ~ 1/sqrt(2n))
+    tol = 5 / math.sqrt(n)
+    assert abs(c.mean()) < tol and abs(s.mean()) < tol
+    assert abs(np.mean(c * s)) < tol and abs(np.mean(c * c) - 0.5) < tol
+    assert abs(np.corrcoef(c, s)[0, 1]) < tol
+    # neither neighbouring robots nor consecutive steps share headings
+    assert abs(np.mean(v[:, 1:, 0] * v[:, :-1, 0])) < 2 * tol
+    assert abs(np.mean(v[1:, :, 0] * v[:-1, :, 0])) < 2 * tol
+    # the angle within each octant is uniform too (the polynomial's argument)
+    within = (angle % (np.pi / 4)) / (np.pi / 4)
+    assert kstest(within, "uniform").pvalue > 1e-3
+
+
+@given(h=st.integers(0, 2**64 - 1))
+def test_heading_is_the_sine_and_cosine_of_its_angle(h):
+    """heading(h) = (cos, sin) of the angle its bits name, to within 1e-15."""
+    c, s = heading(np.uint64(h))
+    phi = (h >> 11) * (math.pi / 4) / 2**53
+    if h & 1:  # the octant's mirror image: the angle pi/2 - phi
+        phi = math.pi / 2 - phi
+    want_c = math.cos(phi) * (-1 if h & 2 else 1)
+    want_s = math.sin(phi) * (-1 if h & 4 else 1)
+    assert abs(c - want_c) < 1e-15 and abs(s - want_s) < 1e-15
 
 
 def _tallies(res):
@@ -218,3 +272,130 @@ def test_dense_prey_is_refused():
     config = load_scenario("paper-a", {"prey.patches": [{"count": 400, "content": 10}]})
     with pytest.raises(ConfigError, match="prey.patches"):
         run_batch(config, BUILTIN["rs"], 1)
+
+
+def _layout(size: float, count: int, **more) -> Config:
+    return load_scenario(
+        "paper-a",
+        {"steps": 1, "field.size": size, "prey.patches": [{"count": count, "content": 5}], **more},
+    )
+
+
+@pytest.mark.parametrize(
+    ("size", "count"), [(4.0, 1), (9.0, 6), (2.0, 1), (2.5, 1), (40.0, 229), (12.0, 16)]
+)
+def test_layouts_that_can_be_placed_are_placed_without_overlap(size, count):
+    """One patch always fits; so do layouts up to MAX_PATCH_COVER of what discs can reach."""
+    config = _layout(size, count)
+    rec = run_batch(config, BUILTIN["rs"], [0, 1], record=2).records
+    for r in rec:
+        px, py = r.prey_x, r.prey_y
+        assert ((px >= 1) & (px <= size - 1) & (py >= 1) & (py <= size - 1)).all()
+        d = np.hypot(px[:, None] - px[None, :], py[:, None] - py[None, :])
+        assert (d[~np.eye(px.size, dtype=bool)] >= 2.0).all()
+
+
+def test_patch_coverage_is_the_share_of_the_field():
+    assert engine.patch_coverage(_layout(4.0, 1)) == pytest.approx(math.pi / 16)  # 19.6 %
+    assert engine.patch_coverage(_layout(9.0, 6)) == pytest.approx(6 * math.pi / 81)  # 23.3 %
+
+
+@pytest.mark.parametrize(
+    ("size", "count", "shown"), [(2.0, 2, "157.1%"), (9.0, 12, "46.5%"), (40.0, 240, "47.1%")]
+)
+def test_layouts_that_cannot_be_placed_are_refused_with_the_true_coverage(size, count, shown):
+    with pytest.raises(ConfigError, match="prey.patches") as err:
+        run_batch(_layout(size, count), BUILTIN["rs"], 1)
+    assert f"cover {shown} of the field" in str(err.value)
+
+
+def test_a_patch_wider_than_the_field_is_refused_when_it_must_lie_inside():
+    with pytest.raises(ConfigError, match="prey.radius"):
+        run_batch(_layout(1.5, 1), BUILTIN["rs"], 1)
+    run_batch(_layout(1.5, 1, **{"prey.inside": False}), BUILTIN["rs"], 1)  # may stick out
+
+
+tenths = st.integers(1, 30).map(lambda k: Fraction(k, 10))
+
+
+def _on_one_patch(robots: int, rate: Fraction, capacity: Fraction, content: Fraction, steps=200):
+    """Robots released on the one patch of a field as wide as the patch: all graze at once."""
+    return load_scenario(
+        "paper-a",
+        {
+            "steps": steps,
+            "field.size": 2.0,
+            "robots.count": robots,
+            "robots.step_length": 0.5,
+            "robots.graze_rate": float(rate),
+            "robots.capacity": float(capacity),
+            "release.points": [[1.0, 1.0]],
+            "prey.patches": [{"count": 1, "content": float(content)}],
+            "prey.inside": True,
+        },
+    )
+
+
+@pytest.mark.parametrize(("rate", "content", "want"), [("0.1", "7", 70), ("0.3", "0.9", 3)])
+def test_rates_not_exact_in_binary_take_the_exact_number_of_steps(rate, content, want):
+    config = _on_one_patch(1, Fraction(rate), Fraction(100), Fraction(content), steps=want + 20)
+    res = run_batch(config, BUILTIN["rsii"], 1, record=1)
+    assert res.graze_steps[0] == want and res.invite_steps[0] == want
+    assert res.prey_removed[0] == float(content)
+    assert res.records[0].prey_left[-1, 0] == 0.0
+
+
+@given(robots=st.integers(1, 5), rate=tenths, capacity=tenths, content=tenths, share=st.booleans())
+@settings(max_examples=40)
+def test_decimal_amounts_leave_no_residue(robots, rate, capacity, content, share):
+    """Prey never goes below zero, is conserved exactly, and one robot grazes ceil(.../rate) steps."""
+    config = _on_one_patch(robots, rate, capacity, content, steps=80).replace(
+        {"graze.share": "random" if share else "index"}
+    )
+    res = run_batch(config, BUILTIN["rs"], 1, record=1)
+    rec = res.records[0]
+    assert (rec.prey_left >= 0).all() and (rec.load >= 0).all()
+    units = engine.UNITS_PER_PREY
+    left = np.rint(rec.prey_left * units).astype(np.int64)
+    load = np.rint(rec.load * units).astype(np.int64)
+    assert (left.sum(axis=1) + load.sum(axis=1) == round(content * int(units))).all()
+    taken = min(content, robots * capacity)
+    assert res.prey_removed[0] == float(taken)
+    if robots == 1:
+        assert res.graze_steps[0] == math.ceil(taken / rate)
+        assert res.robots_full[0] == (capacity <= content)
+
+
+def test_kernel_is_cached_tells_a_cold_cache_from_a_warm_one(tmp_path):
+    """A fresh NUMBA_CACHE_DIR holds no kernel; after a run, a new process finds it cached."""
+    import os
+    import subprocess
+    import sys
+
+    run_batch(load_scenario("paper-a", {"steps": 5}), BUILTIN["rs"], 2)  # fills the cache
+    assert engine.kernel_is_cached()
+    probe = "from emoswarm.engine import kernel_is_cached as c; print(c(), c(True))"
+    warm = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
+    assert warm.stdout.split()[0] == "True", warm.stderr
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "empty")}
+    cold = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env)
+    assert cold.stdout.split() == ["False", "False"], cold.stderr
+
+
+def test_the_step_callers_are_generated_from_the_stages_parameters():
+    """Each stage is called once per step with the State fields its parameters name."""
+    from emoswarm.engine import kernel
+
+    for stage in kernel.STEP:
+        call = kernel._call(stage, "0", "n")
+        # step, simulate_run, record_run, and swarm_step unless it splits the stage in chunks
+        assert kernel.GENERATED.count(call) == (3 if stage in kernel.PER_ROBOT else 4)
+    for stage in kernel.PER_ROBOT:
+        assert kernel._call(stage, "c * n // chunks", "(c + 1) * n // chunks") in kernel.GENERATED
+
+    @numba.njit
+    def misnamed(p, x, position_x):
+        pass
+
+    with pytest.raises(TypeError, match="position_x"):
+        kernel._call(misnamed, "0", "n")

@@ -87,6 +87,14 @@ def force_option(f: Callable) -> Callable:
     )(f)
 
 
+def say_if_compiling(record: bool = False) -> None:
+    """On stderr, before the first run after install: the kernel compiles (some 20 s)."""
+    from emoswarm.engine import kernel_is_cached
+
+    if not kernel_is_cached(record):
+        click.echo("compiling the kernel (first run only) ...", err=True)
+
+
 def _progress_default(ctx: click.Context, param: click.Parameter, value: bool | None) -> bool:
     """No flag: a progress bar only when stderr is a terminal (not in logs or CI)."""
     return sys.stderr.isatty() if value is None else value

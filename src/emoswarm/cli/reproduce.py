@@ -13,6 +13,7 @@ from emoswarm.cli.common import (
     parse_sets,
     progress_option,
     runs_option,
+    say_if_compiling,
     seed_option,
     set_option,
 )
@@ -88,6 +89,7 @@ def reproduce(
     if sensitivity:
         words += ["--sensitivity", "--sensitivity-runs", str(sensitivity_runs)]
     command = shlex.join(words)
+    say_if_compiling()
     with claim(out, "reproduce", study.params(), force=force) as folder:
         if folder.resumed:
             click.echo(f"resuming {out}: {_cells_done(out)} of {len(study.cells())} cells done")

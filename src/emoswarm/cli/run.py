@@ -14,6 +14,7 @@ from emoswarm.cli.common import (
     parse_sets,
     progress_option,
     runs_option,
+    say_if_compiling,
     seed_option,
     set_option,
     split_heuristics,
@@ -103,6 +104,7 @@ def run(
         raise ConfigError(f"--record {record}: at most --runs ({runs}) runs can be recorded")
     if record and out is None:
         raise ConfigError("--record needs --out: records are written to OUT/records/")
+    say_if_compiling(record > 0)
     if out is None:
         results = [
             simulate_result(cfg, h, runs, seed, threads=threads, progress=progress)

@@ -16,7 +16,7 @@ import numpy as np
 from emoswarm.config import Config, ConfigError
 from emoswarm.engine import kernel
 from emoswarm.engine.grid import cells_per_axis
-from emoswarm.engine.kernel import BEHAVIOURS, Params, State
+from emoswarm.engine.kernel import BEHAVIOURS, UNITS_PER_PREY, Params, State
 from emoswarm.heuristics import Heuristic
 
 __all__ = [
@@ -25,14 +25,17 @@ __all__ = [
     "Params",
     "Record",
     "State",
+    "UNITS_PER_PREY",
     "as_runs",
+    "kernel_is_cached",
     "make_params",
     "run_batch",
 ]
 
-# Patches are placed by rejection; refuse layouts denser than this share of the field, where
-# rejection sampling becomes slow or impossible (random close packing of discs is ~0.55).
-MAX_PATCH_COVER = 0.35
+# Patches are placed by rejection (random sequential adsorption). Its discs jam at about 0.547
+# of the area they can reach (Feder 1980; Hinrichsen, Feder and Jossang 1986); below this
+# share a layout is placed in a few attempts per patch, above it rejection may never finish.
+MAX_PATCH_COVER = 0.45
 # From this many robots per run on, a batch of few runs is parallel over robots, not runs.
 # (On a busy machine the threads' barriers, three per step, cost more than they save;
 # benchmarks/RESULTS.md.)
@@ -41,12 +44,38 @@ SWARM_ROBOTS = 200_000
 MAX_CELLS = 2048
 
 
+def kernel_is_cached(record: bool = False) -> bool:
+    """Whether the next batch finds the compiled kernel ready (in this process or in Numba's
+    on-disk cache); False means it compiles first, some 20 s on a first run after install.
+
+    ``record``: also the recorded path (``run_batch(record=K)``), which compiles on its own.
+    """
+    entries = [kernel.simulate_runs] + ([kernel.record_run] if record else [])
+    try:
+        for disp in entries:
+            if disp.signatures:
+                continue  # compiled or loaded in this process already
+            codegen = disp.targetctx.codegen()
+            index = disp._cache._cache_file._load_index()  # {} when stale or absent
+            if not any(disp._cache._index_key(key[0], codegen) == key for key in index):
+                return False
+    except Exception:  # noqa: BLE001 - Numba's cache internals moved: say "compiling"
+        return False
+    return True
+
+
 def make_params(config: Config, heuristic: Heuristic) -> Params:
     """The kernel's view of a configuration and a heuristic."""
     check_fits(config)
     content = np.concatenate(
-        [np.full(g.count, float(g.content)) for g in config.prey.patches]
+        [np.full(g.count, to_units(g.content, "prey.patches.content")) for g in config.prey.patches]
     ).astype(np.float64)
+    if content.sum() >= 2.0**53:
+        raise ConfigError(
+            f"key 'prey.patches': {config.prey_total:g} prey in all is more than the kernel "
+            f"counts exactly ({2.0**53 / UNITS_PER_PREY:.3g} prey, in units of "
+            f"{1 / UNITS_PER_PREY:g})"
+        )
     pts = np.asarray(config.release_points, dtype=np.float64).reshape(-1, 2)
     size = float(config.field.size)
     radius = float(config.prey.radius)
@@ -58,8 +87,8 @@ def make_params(config: Config, heuristic: Heuristic) -> Params:
         robots=int(config.robots.count),
         field_size=float(config.field.size),
         step_length=float(config.robots.step_length),
-        capacity=float(config.robots.capacity),
-        graze_rate=float(config.robots.graze_rate),
+        capacity=to_units(config.robots.capacity, "robots.capacity"),
+        graze_rate=to_units(config.robots.graze_rate, "robots.graze_rate"),
         release_x=np.ascontiguousarray(pts[:, 0]),
         release_y=np.ascontiguousarray(pts[:, 1]),
         scatter=float(config.release.scatter),
@@ -94,17 +123,52 @@ def make_params(config: Config, heuristic: Heuristic) -> Params:
     )
 
 
-def check_fits(config: Config) -> None:
-    """Refuse prey layouts that rejection sampling cannot place without overlap."""
-    if config.prey.overlap:
-        return
-    side = config.field.size - (2 * config.prey.radius if config.prey.inside else 0.0)
-    cover = config.patch_count * np.pi * config.prey.radius**2 / max(side, 1e-12) ** 2
-    if cover > MAX_PATCH_COVER:
+def to_units(amount: float, key: str) -> float:
+    """A prey amount in the kernel's exact units (UNITS_PER_PREY per prey), a whole number."""
+    units = float(round(float(amount) * UNITS_PER_PREY))
+    if units < 1.0 and amount > 0:
         raise ConfigError(
-            f"key 'prey.patches' = {config.patch_count} patches of radius {config.prey.radius}"
-            f" cover {cover:.0%} of the field: at most {MAX_PATCH_COVER:.0%} can be placed "
-            "without overlap (fewer or smaller patches, a larger field.size, or prey.overlap = true)"
+            f"key '{key}' = {amount!r}: prey amounts are counted in units of "
+            f"{1 / UNITS_PER_PREY:g} prey; give at least that much"
+        )
+    return units
+
+
+def patch_coverage(config: Config) -> float:
+    """The patches' area over the field's area (overlaps and parts outside counted)."""
+    return config.patch_count * math.pi * config.prey.radius**2 / config.field.size**2
+
+
+def check_fits(config: Config) -> None:
+    """Refuse prey layouts that rejection sampling cannot place without overlap.
+
+    Centres are drawn in the field, or where a whole patch fits when ``prey.inside``; discs
+    then reach the centres' square grown by one radius on every side. One patch always fits
+    (inside: if the field is at least a patch wide); more are refused when their discs would
+    cover more than MAX_PATCH_COVER of the area they can reach.
+    """
+    r = config.prey.radius
+    size = config.field.size
+    inside = config.prey.inside
+    if inside and size < 2 * r:
+        raise ConfigError(
+            f"key 'prey.radius' = {r:g}: a patch is {2 * r:g} wide and the field only "
+            f"{size:g} (field.size), so no patch fits inside it (prey.inside = true); use "
+            "a smaller prey.radius, a larger field.size or prey.inside = false"
+        )
+    if config.prey.overlap or config.patch_count <= 1:
+        return
+    side = size - 2 * r if inside else size  # the square of the centres
+    reach = (side + 2 * r) ** 2
+    packed = config.patch_count * math.pi * r**2 / reach
+    if packed > MAX_PATCH_COVER:
+        most = max(1, math.floor(MAX_PATCH_COVER * reach / (math.pi * r**2)))
+        raise ConfigError(
+            f"key 'prey.patches' = {config.patch_count} patches of radius {r:g} cover "
+            f"{patch_coverage(config):.1%} of the field ({size:g} x {size:g}), "
+            f"{packed:.1%} of the area their discs can reach: rejection sampling places at "
+            f"most {MAX_PATCH_COVER:.0%} of that without overlap, here {most} patches "
+            "(fewer or smaller patches, a larger field.size, or prey.overlap = true)"
         )
 
 
@@ -223,13 +287,13 @@ def run_batch(
     sth[sth < 0] = np.nan
     return BatchResult(
         runs=idx,
-        prey_total=float(p.patch_content.sum()),
-        prey_removed=tallies[:, 0].copy(),
+        prey_total=float(p.patch_content.sum()) / UNITS_PER_PREY,
+        prey_removed=tallies[:, 0] / UNITS_PER_PREY,
         invite_steps=tallies[:, 1].copy(),
         graze_steps=tallies[:, 2].copy(),
         robots_full=tallies[:, 3].copy(),
         steps_to_half=sth,
-        curves=curves.astype(np.float32),
+        curves=(curves / UNITS_PER_PREY).astype(np.float32),
         records=records,
     )
 
@@ -249,6 +313,8 @@ def _record(p: Params, seed: int, run: int) -> Record:
         np.zeros((1, k)),
     )
     curve = np.zeros(p.steps)
-    kernel.simulate_run(p, seed, run, curve, True, rec)
+    kernel.record_run(p, seed, run, curve, rec)
     x, y, b, inv, h, lo, load, prey, px, py = rec
+    load /= UNITS_PER_PREY
+    prey /= UNITS_PER_PREY
     return Record(run, x, y, b, inv, h, lo, load, prey, px[0], py[0], p.patch_radius)
