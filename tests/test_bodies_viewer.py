@@ -29,7 +29,7 @@ def test_bodies_are_drawn_to_scale_with_a_heading_tick(tmp_path):
     assert data["body_radius"] == 0.35 and data["heading"] is not None
     # The heading and radius survive a round trip through a record file.
     save_record(rec, tmp_path / "r.npz", {})
-    back, _ = load_record(tmp_path / "r.npz")
+    back = load_record(tmp_path / "r.npz")
     assert back.body_radius == 0.35 and np.array_equal(back.heading, rec.heading)
 
 
