@@ -198,7 +198,10 @@ def _free_port() -> int:
 
 @pytest.fixture
 def postgres(tmp_path):
-    initdb, pg_ctl = shutil.which("initdb"), shutil.which("pg_ctl")
+    # Debian keeps the server's programs out of PATH, in /usr/lib/postgresql/<version>/bin
+    found = sorted(Path("/usr/lib/postgresql").glob("*/bin/initdb"))
+    where = os.pathsep.join([str(p.parent) for p in found[-1:]] + [os.environ.get("PATH", "")])
+    initdb, pg_ctl = shutil.which("initdb", path=where), shutil.which("pg_ctl", path=where)
     if initdb is None or pg_ctl is None:
         pytest.skip("PostgreSQL is not installed (apt-get install postgresql)")
     pytest.importorskip("psycopg2")
