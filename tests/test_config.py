@@ -198,6 +198,12 @@ FLOAT_KEYS = [
     "loneliness.step_up",
     "loneliness.step_down",
     "loneliness.company_radius",
+    "robots.radius",
+    "robots.max_turn",
+    "robots.avoidance_range",
+    "sensing.detect_probability",
+    "radio.loss_probability",
+    "radio.range_noise",
 ]
 
 

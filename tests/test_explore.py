@@ -103,7 +103,7 @@ def test_refused_values_are_reported_by_key_and_nothing_is_returned():
     result = validate(vals, hvals)
     assert not result.ok and result.config is None and result.heuristic is None
     assert "greater than or equal to 0" in result.errors["invite.range"]
-    assert "release.points.1" in result.errors["release.points"]
+    assert "point 1 = [1]" in result.errors["release.points"]
     assert "less than or equal to 100" in result.errors["heuristic.hunger_threshold"]
     # A check across keys belongs to no one control; the engine's layout check is run too.
     vals = config_values(load_scenario("paper-a"))

@@ -62,7 +62,7 @@ def check_port(host: str, port: int) -> None:
     "--run", "-r", "run", type=click.IntRange(0), default=0, show_default=True,
     help="The run shown as the live swarm.",
 )  # fmt: skip
-@seed_option
+@seed_option()
 @set_option
 def explore(
     scenario: str,
