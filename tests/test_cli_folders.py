@@ -59,8 +59,8 @@ def no_compute(monkeypatch):
         "emoswarm.cli.run.simulate_result",
         "emoswarm.cli.viewer.from_simulation",
         "emoswarm.study.report.reproduce",
-        "emoswarm.sweep.run._local_cluster",
-        "emoswarm.sweep.run._connect",
+        "emoswarm.sweep.run.local_cluster",
+        "emoswarm.sweep.run.connect",
     ):
         monkeypatch.setattr(target, boom)
 

@@ -149,7 +149,7 @@ def test_out_that_is_a_file_or_holds_something_else_is_refused(tmp_path):
     full.mkdir()
     (full / "notes.txt").write_text("mine")
     res = CliRunner().invoke(main, ["tune", str(path), "--out", str(full)])
-    assert res.exit_code == 2 and "not empty" in res.output
+    assert res.exit_code == 2 and "no .emoswarm/ marker" in res.output  # outdir's refusal
     assert sorted(p.name for p in full.iterdir()) == ["notes.txt"]
 
 
@@ -249,7 +249,7 @@ def test_another_study_is_refused_unless_force(tuned, client, tmp_path):
     other = write(tmp_path, TUNE.replace("seed = 5", "seed = 6"))
     before = (out / "tune.toml").read_bytes()
     res = CliRunner().invoke(main, ["tune", str(other), "--out", str(out), "--no-progress"])
-    assert res.exit_code == 2 and "another study" in res.output
+    assert res.exit_code == 2 and "holds a different tune" in res.output  # outdir's refusal
     assert (out / "tune.toml").read_bytes() == before
     copy = tmp_path / "copy"
     run_tune(plan, copy, trials=2, client=client, progress=False, heldout=False, report=False)

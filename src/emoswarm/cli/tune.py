@@ -7,6 +7,7 @@ from pathlib import Path
 
 import click
 
+from emoswarm.cli.common import interruptible
 from emoswarm.config import ConfigError
 from emoswarm.tune import load_tune
 
@@ -47,7 +48,13 @@ from emoswarm.tune import load_tune
     default=None,
     help="LocalCluster worker processes, one thread each [default: one per CPU core].",
 )
-@click.option("--force", is_flag=True, help="Replace another study held in --out.")
+@click.option(
+    "--force",
+    is_flag=True,
+    help="Start --out afresh: empty a folder that an emoswarm command made (everything in it "
+    "goes) and replace this tune file's study in --storage. A folder that emoswarm did not "
+    "make is never deleted.",
+)
 @click.option("--heldout/--no-heldout", default=True, help="Run the held-out check at the end.")
 @click.option("--progress/--no-progress", default=True, help="Show a progress bar.")
 def tune(
@@ -61,8 +68,11 @@ def tune(
     heldout: bool,
     progress: bool,
 ) -> None:
-    """Tune the heuristic of TUNE_FILE (TOML) into --out; judge it on held-out runs."""
-    from emoswarm.tune.run import run_tune
+    """Tune the heuristic of TUNE_FILE (TOML) into --out; judge it on held-out runs.
+
+    Run the same command again to continue the study (Ctrl-C keeps its trials).
+    """
+    from emoswarm.tune.run import kept_trials, run_tune
 
     if scheduler is not None and workers is not None:
         raise ConfigError(
@@ -73,35 +83,38 @@ def tune(
     plan = load_tune(tune_file)
     click.echo(f"tune: {plan.describe()}")
     start = time.perf_counter()
+    kept = interruptible(lambda: kept_trials(plan, out, storage))
     if plan.spec.environments is not None:
         from emoswarm.tune.envmap import run_environments
 
-        files = run_environments(
-            plan,
-            out,
-            trials=trials,
-            scheduler=scheduler,
-            workers=workers,
-            force=force,
-            progress=progress,
-            echo=click.echo,
-        )
+        with kept:
+            files = run_environments(
+                plan,
+                out,
+                trials=trials,
+                scheduler=scheduler,
+                workers=workers,
+                force=force,
+                progress=progress,
+                echo=click.echo,
+            )
         click.echo(
             f"wrote {', '.join(str(f) for f in files)} in {time.perf_counter() - start:.1f} s"
         )
         return
-    result = run_tune(
-        plan,
-        out,
-        trials=trials,
-        storage=storage,
-        scheduler=scheduler,
-        workers=workers,
-        force=force,
-        progress=progress,
-        heldout=heldout,
-        echo=click.echo,
-    )
+    with kept:
+        result = run_tune(
+            plan,
+            out,
+            trials=trials,
+            storage=storage,
+            scheduler=scheduler,
+            workers=workers,
+            force=force,
+            progress=progress,
+            heldout=heldout,
+            echo=click.echo,
+        )
     if (out / "report.md").is_file():
         from emoswarm.tune.report import heldout_summary
 

@@ -103,19 +103,20 @@ class SweepFile(_Model):
     lhs: LatinHypercube | None = Field(None, description="Latin hypercube sample")
 
 
-def _flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+def flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     """Nested tables as dotted keys: TOML's ``invite.range = ..`` and ``"invite.range" = ..``."""
     out: dict[str, Any] = {}
     for key, value in data.items():
         dotted = f"{prefix}{key}"
         if isinstance(value, dict):
-            out.update(_flatten(value, f"{dotted}."))
+            out.update(flatten(value, f"{dotted}."))
         else:
             out[dotted] = value
     return out
 
 
-def _is_number(value: Any) -> bool:
+def is_number(value: Any) -> bool:
+    """A TOML number (int or float), not a bool. Public: ``emoswarm.tune`` reads files with it."""
     return isinstance(value, int | float) and not isinstance(value, bool)
 
 
@@ -136,12 +137,12 @@ def _grid_points(grid: dict[str, Any]) -> list[dict[str, Any]]:
 def _lhs_points(lhs: LatinHypercube, seed: int) -> list[dict[str, Any]]:
     from scipy.stats import qmc
 
-    ranges = _flatten(lhs.ranges) if lhs.ranges else {}
+    ranges = flatten(lhs.ranges) if lhs.ranges else {}
     if not ranges:
         raise ConfigError("[lhs] ranges is empty: give at least one key = [low, high]")
     bounds = []
     for key, rng in ranges.items():
-        if not (isinstance(rng, list) and len(rng) == 2 and all(map(_is_number, rng))):
+        if not (isinstance(rng, list) and len(rng) == 2 and all(map(is_number, rng))):
             raise ConfigError(f"lhs range '{key}' = {rng!r}: must be [low, high], two numbers")
         if rng[0] > rng[1]:
             raise ConfigError(f"lhs range '{key}' = {rng!r}: low must not exceed high")
@@ -163,7 +164,7 @@ def _lhs_points(lhs: LatinHypercube, seed: int) -> list[dict[str, Any]]:
 def _explicit_points(points: list[dict[str, Any]]) -> list[dict[str, Any]]:
     if not points:
         raise ConfigError("points = []: give at least one point")
-    return [_flatten(p) for p in points]
+    return [flatten(p) for p in points]
 
 
 # --------------------------------------------------------------------------- the plan
@@ -235,7 +236,7 @@ def _point_label(index: int, point: dict[str, Any]) -> str:
     return f"point {index} ({values})" if values else f"point {index}"
 
 
-def _locate(text: str, base_dir: Path | None) -> str:
+def locate(text: str, base_dir: Path | None) -> str:
     """A file named in a sweep file is relative to that file; names stay names."""
     if base_dir is not None and not Path(text).is_absolute() and (base_dir / text).is_file():
         return str(base_dir / text)
@@ -256,7 +257,8 @@ def _resolved_value(key: str, config: Config, heuristic: Heuristic) -> Any:
     return node
 
 
-def _heuristic_data(h: Heuristic) -> dict[str, Any]:
+def heuristic_data(h: Heuristic) -> dict[str, Any]:
+    """A heuristic as plain TOML data (invite states sorted), as stored and fingerprinted."""
     return h.model_dump(mode="json") | {"invite_states": sorted(h.invite_states)}
 
 
@@ -288,10 +290,10 @@ def plan_sweep(
             f"{source}: give exactly one of [grid], points or [lhs]"
             + (f" (found {', '.join(ways)})" if ways else "")
         )
-    fixed = _flatten(spec.set)
+    fixed = flatten(spec.set)
     try:
         if spec.grid is not None:
-            points = _grid_points(_flatten(spec.grid))
+            points = _grid_points(flatten(spec.grid))
         elif spec.points is not None:
             points = _explicit_points(spec.points)
         else:
@@ -307,8 +309,8 @@ def plan_sweep(
         raise ConfigError(f"{source}: key '{both[0]}' is both in [set] and swept; keep one")
 
     try:
-        base = load_scenario(_locate(spec.scenario, base_dir))
-        heuristics = [resolve_heuristic(_locate(h, base_dir)) for h in spec.heuristics]
+        base = load_scenario(locate(spec.scenario, base_dir))
+        heuristics = [resolve_heuristic(locate(h, base_dir)) for h in spec.heuristics]
     except ConfigError as exc:
         raise ConfigError(f"{source}: {exc}") from None
     try:
@@ -355,7 +357,7 @@ def plan_sweep(
         "emoswarm": version("emoswarm"),
         "runs": spec.runs,
         "seed": spec.seed,
-        "cells": [[c.to_dict(), _heuristic_data(h)] for c, h in cells.values()],
+        "cells": [[c.to_dict(), heuristic_data(h)] for c, h in cells.values()],
     }
     fingerprint = hashlib.sha256(json.dumps(identity, sort_keys=True).encode("utf-8")).hexdigest()
     stored = {
@@ -370,7 +372,7 @@ def plan_sweep(
         "set": fixed,
         "points": points,
         "base": base.to_dict(),
-        "heuristic": {h.name: _heuristic_data(h) for h in heuristics},
+        "heuristic": {h.name: heuristic_data(h) for h in heuristics},
     }
     if spec.lhs is not None:
         stored["lhs"] = spec.lhs.model_dump(exclude_none=True)
@@ -405,7 +407,7 @@ def load_sweep(path: Path | str, replace: dict[str, Any] | None = None) -> Sweep
     for key, value in (replace or {}).items():
         if key == "set":
             base = data.get("set", {})
-            data["set"] = {**(_flatten(base) if isinstance(base, dict) else {}), **value}
+            data["set"] = {**(flatten(base) if isinstance(base, dict) else {}), **value}
         else:
             data[key] = value
     return plan_sweep(data, base_dir=path.parent, source=f"sweep file '{path}'")

@@ -79,7 +79,9 @@ class SweepReport:
     plots: list[Path] = field(default_factory=list)
 
 
-def _local_cluster(workers: int | None) -> Any:
+def local_cluster(workers: int | None) -> Any:
+    """A Dask LocalCluster of ``workers`` processes (default one per core), one thread each,
+    whose workers ignore Ctrl-C (this process handles it). Used by ``sweep`` and ``tune``."""
     from distributed import LocalCluster
 
     n = workers or len(os.sched_getaffinity(0))
@@ -128,7 +130,9 @@ def _has_bokeh() -> bool:
     return importlib.util.find_spec("bokeh") is not None
 
 
-def _connect(scheduler: str) -> Any:
+def connect(scheduler: str) -> Any:
+    """A Dask Client of a running scheduler (``tcp://HOST:PORT`` or a scheduler JSON file);
+    ConfigError naming ``--scheduler`` when it cannot be reached. Used by ``sweep`` and ``tune``."""
     from distributed import Client
 
     address = "://" in scheduler
@@ -201,11 +205,11 @@ def _run_claimed(
         own_cluster = None
         if client is None:
             if scheduler is not None:
-                client = _connect(scheduler)
+                client = connect(scheduler)
             else:
                 from distributed import Client
 
-                own_cluster = _local_cluster(workers)
+                own_cluster = local_cluster(workers)
                 client = Client(own_cluster)
             own_client = True
         else:
@@ -226,7 +230,7 @@ def _run_claimed(
             interrupted = True
             raise
         finally:
-            with _closing_quietly(interrupted):
+            with closing_quietly(interrupted):
                 if own_client:
                     client.close()
                 if own_cluster is not None:
@@ -244,7 +248,7 @@ def _run_claimed(
 
 
 @contextmanager
-def _closing_quietly(interrupted: bool) -> Iterator[None]:
+def closing_quietly(interrupted: bool) -> Iterator[None]:
     """After Ctrl-C, while the cluster closes: a second Ctrl-C is ignored (no traceback
     mid-close), and Dask's chatter about the tasks it cancels (CancelledError, closed comms)
     stays off stderr: its loggers are raised to CRITICAL from then on. SIGINT is restored."""

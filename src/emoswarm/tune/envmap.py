@@ -46,7 +46,7 @@ from emoswarm.engine import make_params
 from emoswarm.heuristics import Heuristic, environment_features, resolve_heuristic_for
 from emoswarm.simulate import resolve
 from emoswarm.store import write_table, write_text, write_toml
-from emoswarm.sweep.plan import _heuristic_data
+from emoswarm.sweep.plan import heuristic_data
 from emoswarm.sweep.run import compute_chunk
 
 __all__ = ["MAPPABLE", "check_family", "draw_environments", "fit_map", "run_environments"]
@@ -132,8 +132,11 @@ def _env_plan(plan: Any, env: dict[str, Any], label: str) -> Any:
     import hashlib
 
     digest = hashlib.sha256(fp.encode()).hexdigest()
-    stored = {**plan.stored, "fingerprint": digest, "environment": env}
-    return replace(plan, scenarios=(base,), fingerprint=digest, stored=stored)
+    resolved = hashlib.sha256((plan.resolved + json.dumps(env, sort_keys=True)).encode())
+    stored = {**plan.stored, "fingerprint": digest, "env": env}  # [environment]: provenance
+    return replace(
+        plan, scenarios=(base,), fingerprint=digest, stored=stored, resolved=resolved.hexdigest()
+    )
 
 
 def fit_map(
@@ -166,90 +169,116 @@ def run_environments(
     """Tune per training environment, fit and write the map, judge it on held-out ones."""
     from distributed import Client
 
-    from emoswarm.sweep.run import _connect, _local_cluster
-    from emoswarm.tune.heldout import candidates, heldout_pairs
-    from emoswarm.tune.run import prepare_out, run_tune, trial_values
+    from emoswarm.outdir import claim
+    from emoswarm.sweep.run import closing_quietly, connect, local_cluster
+    from emoswarm.tune.run import check_stored, write_stored
 
     out = Path(out)
-    prepare_out(plan, out, force)
     family = plan.spec.environments
     envs = draw_environments(plan)
     features = _features(family)
     targets = [p.key for p in plan.params if p.key in MAPPABLE]
     if not targets:
         raise ConfigError(f"{plan.source}: [space] must include one of {', '.join(MAPPABLE)}")
-    own_cluster = None
-    own_client = client is None
-    if client is None:
-        client = (
-            _connect(scheduler) if scheduler else Client(own_cluster := _local_cluster(workers))
-        )
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        write_toml(plan.stored, out / "tune.toml")
-        rows = []
-        best_values = []
-        for i, env in enumerate(envs):
-            kind = "train" if i < family.train else "heldout"
-            label = f"{kind}-{i:02d}"
-            echo(f"environment {label}: {env}")
-            eplan = _env_plan(plan, env, label)
-            res = run_tune(
-                eplan, out / "environments" / label, trials=trials, client=client,
-                force=force, progress=progress, heldout=False, report=False, echo=echo,
-            )  # fmt: skip
-            _, best = candidates(res.study, eplan)[0]
-            values = trial_values(eplan, best.params)
-            best_values.append(values)
-            feats = environment_features(eplan.scenarios[0])
-            rows.append(
-                {"environment": label, "set": kind, "env": json.dumps(env), "score": best.value}
-                | {f: feats[f] for f in features}
-                | {t: values[t] for t in targets}
+    with claim(out, "tune", plan.folder_identity(), force=force) as folder:
+        check_stored(out, folder.resumed)
+        own_cluster = None
+        own_client = client is None
+        if client is None:
+            client = (
+                connect(scheduler) if scheduler else Client(own_cluster := local_cluster(workers))
             )
-        tuned = pd.DataFrame(rows)
-        train = tuned[tuned["set"] == "train"]
-        coefs = fit_map(train, features, targets)
-        h = plan.heuristic
-        data = _heuristic_data(h) | {"name": f"{h.name}-map"}
-        data["description"] = "threshold map fitted by emoswarm tune (least squares)"
-        data["map"] = {t.split(".", 1)[1]: c for t, c in coefs.items()}
-        map_file = out / "threshold-map.toml"
-        write_toml(data, map_file)
-        write_table(tuned, out / "environments.parquet")
+        interrupted = False
+        try:
+            write_stored(plan, out, restart=not folder.resumed)
+            return _map_and_judge(
+                plan, out, envs, features, targets, client, trials, force, progress, echo
+            )
+        except KeyboardInterrupt:
+            interrupted = True
+            raise
+        finally:
+            with closing_quietly(interrupted):
+                if own_client:
+                    client.close()
+                if own_cluster is not None:
+                    own_cluster.close()
 
-        # judge on the held-out environments, on held-out runs
-        heldout_pairs(plan)
-        runs = plan.heldout_runs
-        jobs = []
-        for i, env in enumerate(envs[family.train :], start=family.train):
-            label = f"heldout-{i:02d}"
-            config = _env_plan(plan, env, label).scenarios[0]
-            # only the mapped thresholds vary; other tuned keys of the space keep the
-            # starting heuristic's and the scenario's values, for all three
-            mapped = resolve_heuristic_for(map_file, config)
-            ceiling = {t: best_values[i][t] for t in targets}
-            _, ceil_h = resolve(config, h, ceiling)
-            for name, hh in (("map", mapped), ("fixed-50", h), ("tuned-here", ceil_h)):
-                jobs.append((label, name, config, hh))
-        futures = [
-            (label, name, client.submit(compute_chunk, c, hh, plan.spec.seed, runs.start,
-                                        runs.stop - 1, pure=False))
-            for label, name, c, hh in jobs
-        ]  # fmt: skip
-        tables = [
-            f.result().assign(environment=label, heuristic=name) for label, name, f in futures
-        ]
-        held = pd.concat(tables, ignore_index=True)
-        write_table(held, out / "heldout.parquet")
-        files = [map_file, out / "environments.parquet", out / "heldout.parquet"]
-        files += _report(plan, out, tuned, coefs, features, targets, held)
-        return files
-    finally:
-        if own_client:
-            client.close()
-        if own_cluster is not None:
-            own_cluster.close()
+
+def _map_and_judge(
+    plan: Any,
+    out: Path,
+    envs: list[dict[str, Any]],
+    features: list[str],
+    targets: list[str],
+    client: Any,
+    trials: int | None,
+    force: bool,
+    progress: bool,
+    echo: Callable[[str], None],
+) -> list[Path]:
+    """The searches per environment (each in ``DIR/environments/LABEL/``), the map, the
+    held-out judgement and the report."""
+    from emoswarm.tune.heldout import candidates, heldout_pairs
+    from emoswarm.tune.run import run_tune, trial_values
+
+    family = plan.spec.environments
+    rows = []
+    best_values = []
+    for i, env in enumerate(envs):
+        kind = "train" if i < family.train else "heldout"
+        label = f"{kind}-{i:02d}"
+        echo(f"environment {label}: {env}")
+        eplan = _env_plan(plan, env, label)
+        res = run_tune(
+            eplan, out / "environments" / label, trials=trials, client=client,
+            force=force, progress=progress, heldout=False, report=False, echo=echo,
+        )  # fmt: skip
+        _, best = candidates(res.study, eplan)[0]
+        values = trial_values(eplan, best.params)
+        best_values.append(values)
+        feats = environment_features(eplan.scenarios[0])
+        rows.append(
+            {"environment": label, "set": kind, "env": json.dumps(env), "score": best.value}
+            | {f: feats[f] for f in features}
+            | {t: values[t] for t in targets}
+        )
+    tuned = pd.DataFrame(rows)
+    train = tuned[tuned["set"] == "train"]
+    coefs = fit_map(train, features, targets)
+    h = plan.heuristic
+    data = heuristic_data(h) | {"name": f"{h.name}-map"}
+    data["description"] = "threshold map fitted by emoswarm tune (least squares)"
+    data["map"] = {t.split(".", 1)[1]: c for t, c in coefs.items()}
+    map_file = out / "threshold-map.toml"
+    write_toml(data, map_file)
+    write_table(tuned, out / "environments.parquet")
+
+    # judge on the held-out environments, on held-out runs
+    heldout_pairs(plan)
+    runs = plan.heldout_runs
+    jobs = []
+    for i, env in enumerate(envs[family.train :], start=family.train):
+        label = f"heldout-{i:02d}"
+        config = _env_plan(plan, env, label).scenarios[0]
+        # only the mapped thresholds vary; other tuned keys of the space keep the
+        # starting heuristic's and the scenario's values, for all three
+        mapped = resolve_heuristic_for(map_file, config)
+        ceiling = {t: best_values[i][t] for t in targets}
+        _, ceil_h = resolve(config, h, ceiling)
+        for name, hh in (("map", mapped), ("fixed-50", h), ("tuned-here", ceil_h)):
+            jobs.append((label, name, config, hh))
+    futures = [
+        (label, name, client.submit(compute_chunk, c, hh, plan.spec.seed, runs.start,
+                                    runs.stop - 1, pure=False))
+        for label, name, c, hh in jobs
+    ]  # fmt: skip
+    tables = [f.result().assign(environment=label, heuristic=name) for label, name, f in futures]
+    held = pd.concat(tables, ignore_index=True)
+    write_table(held, out / "heldout.parquet")
+    files = [map_file, out / "environments.parquet", out / "heldout.parquet"]
+    files += _report(plan, out, tuned, coefs, features, targets, held)
+    return files
 
 
 def _report(plan, out, tuned, coefs, features, targets, held) -> list[Path]:

@@ -26,7 +26,7 @@ from emoswarm.heuristics import BUILTIN, Heuristic
 from emoswarm.simulate import resolve
 from emoswarm.store import write_table, write_toml
 from emoswarm.study.stats import bootstrap_ci, count_ci
-from emoswarm.sweep.plan import _heuristic_data
+from emoswarm.sweep.plan import heuristic_data
 from emoswarm.sweep.run import compute_chunk
 from emoswarm.tune.spec import TunePlan
 
@@ -80,7 +80,7 @@ def candidate_file(plan: TunePlan, name: str, trial: Any) -> dict[str, Any]:
     values = trial_values(plan, trial.params)
     _, h = resolve(plan.scenarios[0], plan.heuristic, values)
     config_keys = {k: v for k, v in values.items() if not k.startswith("heuristic.")}
-    data = _heuristic_data(h) | {"name": f"{plan.heuristic.name}-{name}"}
+    data = heuristic_data(h) | {"name": f"{plan.heuristic.name}-{name}"}
     data["description"] = f"tuned by emoswarm tune: trial {trial.number} of {plan.study_name}"
     return {"heuristic": data, "config": config_keys}
 

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from emoswarm.provenance import started_environment
 from emoswarm.store import read_table, write_text
 from emoswarm.study.report import Report, fmt, render_html, render_markdown
 from emoswarm.tune.heldout import HELDOUT_FILE, candidates, verdicts
@@ -206,7 +207,7 @@ def _importances(study: Any, plan: TunePlan) -> pd.DataFrame | None:
 
 def write_report(plan: TunePlan, study: Any, out: Path) -> list[Path]:
     """``DIR/report.md`` and a self-contained ``DIR/report.html``."""
-    from emoswarm.tune.run import TRIALS_FILE, trial_values
+    from emoswarm.tune.run import TRIALS_FILE, TUNE_FILE, trial_values
 
     out = Path(out)
     trials = read_table(out / TRIALS_FILE)
@@ -218,6 +219,8 @@ def write_report(plan: TunePlan, study: Any, out: Path) -> list[Path]:
     rep.h(1, f"emoswarm tune: {plan.study_name}")
     done = int((trials["state"] == "COMPLETE").sum()) if len(trials) else 0
     rep.p(f"{plan.describe()}. {done} trials complete.")
+    env = started_environment(out / TUNE_FILE)  # the one the study was started in
+    rep.p("Environment: " + ", ".join(f"{key} {value}" for key, value in env.items()) + ".")
     rep.p(
         f"Tuning runs: seed {plan.spec.seed}, runs 0..{plan.spec.runs - 1} (the same for every "
         f"trial). Held-out runs: seed {plan.spec.seed}, runs {plan.heldout_runs.start}.."

@@ -14,17 +14,23 @@ number of workers or the order in which tasks finish.
 **Resuming.** Each trial is committed to the storage when it is asked and when it is told. A
 client killed mid-search leaves its in-flight trials RUNNING; the next client fails them and
 enqueues the same parameters again (Optuna's ``RetryFailedTrialCallback``), then continues to
-``trials`` in total. With the folder's own storage the client holds ``DIR/.tune.lock``, so any
-RUNNING trial it finds is stale; with a shared ``storage=`` URL, a trial is stale when its
-heartbeat (sent every :data:`HEARTBEAT` seconds) is older than :data:`GRACE` seconds.
+``trials`` in total. Ctrl-C fails the trials in flight and enqueues them again at once. The
+folder is claimed with :func:`emoswarm.outdir.claim` (kind ``tune``), whatever ``storage=`` is:
+its lock (``DIR/.emoswarm/lock``) makes this client the only one on the folder's own storage,
+so any RUNNING trial it finds there is stale; with a shared ``storage=`` URL, a trial is stale
+when its heartbeat (sent every :data:`HEARTBEAT` seconds) is older than :data:`GRACE` seconds.
+
+**Provenance.** ``DIR/tune.toml`` holds the tune file and the environment the study was started
+in (:func:`emoswarm.provenance.started_environment`); a resume under another emoswarm version is
+refused (:func:`emoswarm.provenance.check_resume`), other library versions warn.
 """
 
 from __future__ import annotations
 
 import os
-import shutil
 import socket
 import time
+import tomllib
 import uuid
 import warnings
 from collections import deque
@@ -37,8 +43,10 @@ import numpy as np
 import pandas as pd
 
 from emoswarm.config import ConfigError
+from emoswarm.outdir import claim
+from emoswarm.provenance import check_resume, started_environment
 from emoswarm.store import write_table, write_toml
-from emoswarm.sweep.run import _connect, _local_cluster, compute_chunk
+from emoswarm.sweep.run import closing_quietly, compute_chunk, connect, local_cluster
 from emoswarm.tune.objective import metrics
 from emoswarm.tune.spec import TunePlan
 
@@ -47,9 +55,11 @@ __all__ = [
     "HEARTBEAT",
     "TuneResult",
     "make_sampler",
+    "kept_trials",
     "open_study",
-    "prepare_out",
+    "read_stored",
     "run_tune",
+    "write_stored",
     "trial_values",
     "trials_table",
 ]
@@ -59,21 +69,6 @@ GRACE = 20  # a RUNNING trial without a heartbeat for this long is stale
 STUDY_DB = "study.db"
 TUNE_FILE = "tune.toml"
 TRIALS_FILE = "trials.parquet"
-LOCK_FILE = ".tune.lock"
-#: Files a tune writes into DIR; --force removes them before starting afresh.
-OUTPUTS = (
-    STUDY_DB,
-    TUNE_FILE,
-    TRIALS_FILE,
-    "heldout.parquet",
-    "best.toml",
-    "pareto",
-    "report.md",
-    "report.html",
-    "figures",
-    "environments",
-    "threshold-map.toml",
-)
 
 
 @dataclass
@@ -209,42 +204,30 @@ def open_study(plan: TunePlan, storage: Any, force: bool = False) -> Any:
     return study
 
 
-def prepare_out(plan: TunePlan, out: Path, force: bool) -> bool:
-    """Check ``out`` before anything is written; True when it holds this plan's study."""
-    import tomllib
-
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"--out {out}: exists and is not a folder")
-    stored_file = out / TUNE_FILE
-    if stored_file.is_file():
-        try:
-            stored = tomllib.loads(stored_file.read_text(encoding="utf-8"))
-        except (OSError, tomllib.TOMLDecodeError) as exc:
-            raise ConfigError(f"--out {out}: cannot read {stored_file}: {exc}") from None
-        if stored.get("fingerprint") == plan.fingerprint:
-            return True
-        if not force:
-            raise ConfigError(
-                f"--out {out} holds another study (its {TUNE_FILE} is of a different tune "
-                "file); give another --out, or --force to replace it"
-            )
-        return False
-    if out.is_dir() and any(p.name != LOCK_FILE for p in out.iterdir()) and not force:
-        raise ConfigError(
-            f"--out {out}: the folder is not empty and holds no {TUNE_FILE}; give a new or "
-            "empty folder, or --force"
-        )
-    return False
+def read_stored(out: Path) -> dict[str, Any] | None:
+    """``DIR/tune.toml`` as read, or None when the folder has none yet."""
+    path = Path(out) / TUNE_FILE
+    if not path.is_file():
+        return None
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError(f"--out {out}: cannot read {path} ({exc}); pass --force") from None
 
 
-def _clear(out: Path) -> None:
-    for name in OUTPUTS:
-        path = out / name
-        if path.is_dir():
-            shutil.rmtree(path)
-        else:
-            path.unlink(missing_ok=True)
+def check_stored(out: Path, resumed: bool) -> None:
+    """On a resume: refuse a folder of another emoswarm version, warn under other libraries."""
+    stored = read_stored(out) if resumed else None
+    if stored is not None:
+        check_resume(stored, f"--out {out}")
+
+
+def write_stored(plan: TunePlan, out: Path, restart: bool) -> Path:
+    """``DIR/tune.toml``: the tune file as read and the environment the study was started in
+    (kept on a resume; this process's when ``restart``)."""
+    path = Path(out) / TUNE_FILE
+    write_toml(plan.stored | {"environment": started_environment(path, restart=restart)}, path)
+    return path
 
 
 # --------------------------------------------------------------------------- one trial
@@ -310,6 +293,22 @@ def _recover(study: Any, exclusive: bool, echo: Callable[[str], None]) -> int:
     return n
 
 
+def _abandon(study: Any, me: str) -> None:
+    """After Ctrl-C: fail this client's running trials and enqueue their parameters again, so
+    the next client (this command run again, or another on a shared storage) starts with them."""
+    from optuna.trial import TrialState
+
+    storage, retry = study._storage, _retry()
+    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        if t.user_attrs.get("client") != me:
+            continue
+        try:
+            if storage.set_trial_state_values(t._trial_id, state=TrialState.FAIL):
+                retry(study, storage.get_trial(t._trial_id))
+        except Exception:  # a second Ctrl-C or a lost storage: the next client recovers it
+            break
+
+
 def _counted(study: Any) -> list[Any]:
     from optuna.trial import TrialState
 
@@ -342,10 +341,12 @@ def run_tune(
 ) -> TuneResult:
     """Continue the plan's study to ``trials`` trials in total, then the held-out check and report.
 
-    Everything is checked (folder, storage, scheduler) before anything is written.
+    Everything is checked (folder, storage, scheduler) before anything is written. ``out`` is
+    claimed (:func:`emoswarm.outdir.claim`, kind ``tune``) even when ``storage`` is elsewhere:
+    it is locked while the search runs, a folder of another command or tune file is refused
+    unless ``force``, and ``force`` empties it (and replaces the study in a shared storage).
     """
     import optuna
-    from filelock import FileLock, Timeout
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     # Heartbeats are sent by this loop (ask-and-tell), not by Study.optimize: that is intended.
@@ -354,36 +355,51 @@ def run_tune(
     total = trials if trials is not None else plan.spec.trials
     if total < 1:
         raise ConfigError(f"--trials {total}: must be at least 1")
-    resumed = prepare_out(plan, out, force)
     own_storage = storage is None
     if not own_storage:
         store = open_storage(storage)  # a bad URL exits before the folder is touched
+    with claim(out, "tune", plan.folder_identity(), force=force) as folder:
+        check_stored(out, folder.resumed)
+        return _run_claimed(
+            plan, out, folder.resumed, total, store if not own_storage else None, scheduler,
+            workers, client, force, progress, heldout, report, echo,
+        )  # fmt: skip
+
+
+def _run_claimed(
+    plan: TunePlan,
+    out: Path,
+    resumed: bool,
+    total: int,
+    store: Any,
+    scheduler: str | None,
+    workers: int | None,
+    client: Any,
+    force: bool,
+    progress: bool,
+    heldout: bool,
+    report: bool,
+    echo: Callable[[str], None],
+) -> TuneResult:
+    own_storage = store is None
+    own_client = False
     if scheduler is not None:
-        client = _connect(scheduler)
+        client = connect(scheduler)  # an unreachable scheduler leaves no folder behind
         own_client = True
-    else:
-        own_client = False
-    out.mkdir(parents=True, exist_ok=True)
-    lock = FileLock(str(out / LOCK_FILE))
-    try:
-        lock.acquire(timeout=0)
-    except Timeout:
-        raise ConfigError(f"--out {out}: another emoswarm tune is running on it") from None
     own_cluster = None
+    interrupted = False
     try:
-        if force and not resumed:
-            _clear(out)
         if own_storage:
             # The folder's lock makes this client the storage's only user: no heartbeats needed.
             store = open_storage(default_storage(out), heartbeat=False)
         study = open_study(plan, store, force=force)
-        write_toml(plan.stored, out / TUNE_FILE)
+        write_stored(plan, out, restart=not resumed)
         result = TuneResult(out, study, resumed=resumed)
         result.retried = _recover(study, own_storage, echo)
         if client is None:
             from distributed import Client
 
-            own_cluster = _local_cluster(workers)
+            own_cluster = local_cluster(workers)
             client = Client(own_cluster)
             own_client = True
         result.told, result.optuna_s, result.optuna_cpu_s = _loop(
@@ -400,13 +416,46 @@ def run_tune(
             from emoswarm.tune.report import write_report
 
             result.files += write_report(plan, study, out)
+    except KeyboardInterrupt:
+        interrupted = True
+        raise
     finally:
-        if own_client and client is not None:
-            client.close()
-        if own_cluster is not None:
-            own_cluster.close()
-        lock.release()
+        with closing_quietly(interrupted):
+            if own_client and client is not None:
+                client.close()
+            if own_cluster is not None:
+                own_cluster.close()
     return result
+
+
+def kept_trials(plan: TunePlan, out: Path | str, storage: str | None = None) -> str:
+    """What an interrupted tune kept: the trials of its study (after Ctrl-C, for the message)."""
+    from optuna.trial import TrialState
+
+    out = Path(out)
+    if plan.spec.environments is not None:
+        done = sorted(p.parent.name for p in (out / "environments").glob("*/trials.parquet"))
+        started = sorted(p.parent.name for p in (out / "environments").glob("*/study.db"))
+        return (
+            f"Kept the searches of {len(done)} environment(s) in {out / 'environments'}/ "
+            f"(and the trials of {len(started) - len(done)} begun); the threshold map and "
+            "its report were not written."
+        )
+    url = storage or default_storage(out)
+    if storage is None and not (out / STUDY_DB).is_file():
+        return "No trial was kept."
+    import optuna
+
+    study = optuna.load_study(study_name=plan.study_name, storage=open_storage(url, False))
+    trials = study.get_trials(deepcopy=False)
+    complete = sum(t.state == TrialState.COMPLETE for t in trials)
+    waiting = sum(t.state == TrialState.WAITING for t in trials)
+    where = out / STUDY_DB if storage is None else storage
+    again = f"; {waiting} enqueued to run first" if waiting else ""
+    return (
+        f"Kept the study in {where}: {complete} trial(s) complete{again}. The held-out check "
+        "and the report were not written."
+    )
 
 
 def _loop(
@@ -442,79 +491,89 @@ def _loop(
     def complete() -> int:
         return len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
 
-    with tqdm(
-        total=total, initial=min(complete(), total), unit="trial", desc="tune", disable=not progress
-    ) as bar:
-        bar.set_postfix_str(f"best {_best_text(study, plan)}")
-        while True:
-            while not stop and len(inflight) < spec.parallel:
-                # With the folder's own storage this client is alone: count locally, which
-                # spares two reads of every trial per ask; a shared storage is asked each time.
-                if (counted if exclusive else len(_counted(study))) >= total:
+    try:
+        with tqdm(
+            total=total,
+            initial=min(complete(), total),
+            unit="trial",
+            desc="tune",
+            disable=not progress,
+        ) as bar:
+            bar.set_postfix_str(f"best {_best_text(study, plan)}")
+            while True:
+                while not stop and len(inflight) < spec.parallel:
+                    # With the folder's own storage this client is alone: count locally, which
+                    # spares two reads of every trial per ask; a shared storage is asked each time.
+                    if (counted if exclusive else len(_counted(study))) >= total:
+                        break
+                    o0, c0 = time.perf_counter(), time.thread_time()
+                    trial = study.ask(dists)
+                    counted += 1
+                    earlier = (
+                        [] if exclusive else [t for t in _counted(study) if t.number < trial.number]
+                    )
+                    if len(earlier) >= total:  # another client took the last places
+                        trial.set_user_attr("reason", "budget reached by another client")
+                        study.tell(trial, state=TrialState.FAIL)
+                        stop = True
+                        break
+                    trial.set_user_attr("client", me)
+                    if beat:
+                        store.record_heartbeat(trial._trial_id)
+                    overhead += time.perf_counter() - o0
+                    overhead_cpu += time.thread_time() - c0
+                    cells = plan.cells(trial_values(plan, trial.params))
+                    futures = [
+                        client.submit(
+                            compute_chunk,
+                            c,
+                            h,
+                            spec.seed,
+                            0,
+                            spec.runs - 1,
+                            key=f"emoswarm-tune-{me}-{trial.number}-{i}",
+                            pure=False,
+                        )
+                        for i, (c, h) in enumerate(cells)
+                    ]
+                    inflight.append((trial, cells, futures, time.monotonic()))
+                if not inflight:
                     break
+                trial, cells, futures, t0 = inflight.popleft()
+                while True:
+                    try:
+                        wait(futures, timeout=HEARTBEAT)
+                        break
+                    except TimeoutError:
+                        pass
+                    finally:
+                        if beat:
+                            for t in [trial, *(x[0] for x in inflight)]:
+                                store.record_heartbeat(t._trial_id)
+                tables = [f.result() for f in futures]
+                for f in futures:
+                    f.release()
+                values = metrics([m for m, _ in plan.metrics], tables, [c for c, _ in cells])
                 o0, c0 = time.perf_counter(), time.thread_time()
-                trial = study.ask(dists)
-                counted += 1
-                earlier = (
-                    [] if exclusive else [t for t in _counted(study) if t.number < trial.number]
-                )
-                if len(earlier) >= total:  # another client took the last places
-                    trial.set_user_attr("reason", "budget reached by another client")
-                    study.tell(trial, state=TrialState.FAIL)
-                    stop = True
-                    break
-                trial.set_user_attr("client", me)
-                if beat:
-                    store.record_heartbeat(trial._trial_id)
+                trial.set_user_attr("metrics", values | {"simulate_s": time.monotonic() - t0})
+                study.tell(trial, [values[name] for name, _ in plan.objectives])
                 overhead += time.perf_counter() - o0
                 overhead_cpu += time.thread_time() - c0
-                cells = plan.cells(trial_values(plan, trial.params))
-                futures = [
-                    client.submit(
-                        compute_chunk,
-                        c,
-                        h,
-                        spec.seed,
-                        0,
-                        spec.runs - 1,
-                        key=f"emoswarm-tune-{me}-{trial.number}-{i}",
-                        pure=False,
+                told += 1
+                bar.update(1)
+                if single:
+                    v = values[plan.objectives[0][0]]
+                    if best is None or (v > best if maximize else v < best):
+                        best = v
+                        bar.set_postfix_str(f"best {best:.4g} (trial {trial.number})")
+                else:
+                    bar.set_postfix_str(f"told {told} this call")
+                if timeout is not None and time.monotonic() - start > timeout and not stop:
+                    echo(
+                        f"wall-time budget of {timeout:g} s reached: finishing the trials in flight"
                     )
-                    for i, (c, h) in enumerate(cells)
-                ]
-                inflight.append((trial, cells, futures, time.monotonic()))
-            if not inflight:
-                break
-            trial, cells, futures, t0 = inflight.popleft()
-            while True:
-                try:
-                    wait(futures, timeout=HEARTBEAT)
-                    break
-                except TimeoutError:
-                    pass
-                finally:
-                    if beat:
-                        for t in [trial, *(x[0] for x in inflight)]:
-                            store.record_heartbeat(t._trial_id)
-            tables = [f.result() for f in futures]
-            for f in futures:
-                f.release()
-            values = metrics([m for m, _ in plan.metrics], tables, [c for c, _ in cells])
-            o0, c0 = time.perf_counter(), time.thread_time()
-            trial.set_user_attr("metrics", values | {"simulate_s": time.monotonic() - t0})
-            study.tell(trial, [values[name] for name, _ in plan.objectives])
-            overhead += time.perf_counter() - o0
-            overhead_cpu += time.thread_time() - c0
-            told += 1
-            bar.update(1)
-            if single:
-                v = values[plan.objectives[0][0]]
-                if best is None or (v > best if maximize else v < best):
-                    best = v
-                    bar.set_postfix_str(f"best {best:.4g} (trial {trial.number})")
-            else:
-                bar.set_postfix_str(f"told {told} this call")
-            if timeout is not None and time.monotonic() - start > timeout and not stop:
-                echo(f"wall-time budget of {timeout:g} s reached: finishing the trials in flight")
-                stop = True
+                    stop = True
+    except KeyboardInterrupt:
+        _abandon(study, me)
+        raise
     return told, overhead, overhead_cpu

@@ -43,7 +43,7 @@ from emoswarm.config import Config, ConfigError, format_validation_error, load_s
 from emoswarm.engine import make_params
 from emoswarm.heuristics import Heuristic, resolve_heuristic
 from emoswarm.simulate import resolve
-from emoswarm.sweep.plan import _flatten, _heuristic_data, _is_number, _locate
+from emoswarm.sweep.plan import flatten, heuristic_data, is_number, locate
 from emoswarm.tune.objective import check_metric
 
 __all__ = [
@@ -168,7 +168,7 @@ def parse_param(key: str, raw: Any, where: str = "space") -> Param:
     """One search dimension from its TOML form; ConfigError naming the key otherwise."""
     label = f"{where} key '{key}'"
     if isinstance(raw, list):
-        if not (len(raw) == 2 and all(map(_is_number, raw))):
+        if not (len(raw) == 2 and all(map(is_number, raw))):
             raise ConfigError(
                 f"{label} = {raw!r}: a range is [low, high], two numbers "
                 "(or { low, high, log, step }, or { choices = [...] })"
@@ -199,7 +199,7 @@ def parse_param(key: str, raw: Any, where: str = "space") -> Param:
     if "low" not in raw or "high" not in raw:
         raise ConfigError(f"{label} = {raw!r}: a range needs both low and high")
     low, high = raw["low"], raw["high"]
-    if not (_is_number(low) and _is_number(high)):
+    if not (is_number(low) and is_number(high)):
         raise ConfigError(f"{label}: low = {low!r}, high = {high!r}: must be numbers")
     if low >= high:
         raise ConfigError(f"{label}: low = {low!r} must be below high = {high!r}")
@@ -209,7 +209,7 @@ def parse_param(key: str, raw: Any, where: str = "space") -> Param:
     if log and low <= 0:
         raise ConfigError(f"{label}: log = true needs low > 0 (got low = {low!r})")
     step = raw.get("step")
-    if step is not None and (not _is_number(step) or step <= 0):
+    if step is not None and (not is_number(step) or step <= 0):
         raise ConfigError(f"{label}: step = {step!r}: must be a number > 0")
     if step is not None and log:
         raise ConfigError(f"{label}: step and log = true cannot be combined")
@@ -235,8 +235,19 @@ class TunePlan:
     params: tuple[Param, ...]
     objectives: tuple[tuple[str, str], ...]  # (objective name, direction)
     metrics: tuple[tuple[str, str], ...]  # (metric, direction) as written in the file
-    fingerprint: str
-    stored: dict[str, Any]
+    fingerprint: str  # the study's identity (with the emoswarm version)
+    stored: dict[str, Any]  # what DIR/tune.toml holds (with the environment added on writing)
+    resolved: str = ""  # the identity without the emoswarm version: the output folder's
+
+    def folder_identity(self) -> dict[str, Any]:
+        """The identity the output folder is claimed with (:func:`emoswarm.outdir.claim`):
+        the tune file as read, the drawn environment (``env``) of a threshold map's search, and a digest
+        of everything resolved from them (scenarios, heuristic, space)."""
+        return {
+            "tune": self.stored["tune"],
+            "env": self.stored.get("env"),
+            "resolved": self.resolved,
+        }
 
     @property
     def directions(self) -> list[str]:
@@ -274,7 +285,7 @@ def plan_tune(
     """Validate a tune file's data: every key, range, choice and metric; ConfigError otherwise."""
     data = dict(data)
     if isinstance(data.get("set"), dict):
-        data["set"] = _flatten(data["set"])
+        data["set"] = flatten(data["set"])
     if isinstance(data.get("space"), dict):
         data["space"] = _flatten_space(data["space"])
     try:
@@ -293,10 +304,10 @@ def plan_tune(
         names = [spec.scenario] if isinstance(spec.scenario, str) else list(spec.scenario)
         if not names:
             raise ConfigError("scenario = []: name at least one scenario")
-        scenarios = tuple(load_scenario(_locate(s, base_dir), spec.set or None) for s in names)
+        scenarios = tuple(load_scenario(locate(s, base_dir), spec.set or None) for s in names)
         if len({c.name for c in scenarios}) != len(scenarios):
             raise ConfigError(f"scenario = {names}: scenario names repeat")
-        heuristic = resolve_heuristic(_locate(spec.heuristic, base_dir))
+        heuristic = resolve_heuristic(locate(spec.heuristic, base_dir))
         for c in scenarios:
             resolve(c, heuristic, {k: v for k, v in spec.set.items()})
         _try_corners(params, scenarios, heuristic)
@@ -319,7 +330,7 @@ def plan_tune(
     identity = {
         "emoswarm": version("emoswarm"),
         "scenarios": [c.to_dict() for c in scenarios],
-        "heuristic": _heuristic_data(heuristic),
+        "heuristic": heuristic_data(heuristic),
         "runs": spec.runs,
         "seed": spec.seed,
         "space": {k: json.dumps(v, sort_keys=True) for k, v in spec.space.items()},
@@ -331,6 +342,10 @@ def plan_tune(
         "environments": None if spec.environments is None else spec.environments.model_dump(),
     }
     fingerprint = hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()
+    # The output folder's identity leaves the emoswarm version out, so that a folder of another
+    # version is refused by provenance.check_resume, with a message naming the two versions.
+    del identity["emoswarm"]
+    resolved = hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()
     stored = {"fingerprint": fingerprint, "tune": spec.model_dump(mode="json", exclude_none=True)}
     return TunePlan(
         spec,
@@ -343,6 +358,7 @@ def plan_tune(
         metrics,
         fingerprint,
         stored,
+        resolved,
     )
 
 
