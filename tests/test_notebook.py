@@ -15,6 +15,8 @@ import sys
 import time
 from pathlib import Path
 
+import pandas as pd
+
 NOTEBOOK = Path(__file__).parents[1] / "examples" / "tutorial.ipynb"
 
 
@@ -38,7 +40,8 @@ def test_notebook_covers_the_tutorial() -> None:
     source = "\n".join("".join(cell["source"]) for cell in cells())
     for needed in ("emoswarm.simulate(", '"rs", "rsii", "hl"', "Heuristic(", "overrides=",
                    "run_sweep(", "pd.read_parquet(", "render_html(", "<iframe",
-                   "EMOSWARM_TUTORIAL_QUICK", "TUNING SECTION"):  # fmt: skip
+                   "EMOSWARM_TUTORIAL_QUICK", "TUNING SECTION", "run_tune(",
+                   "heldout.parquet"):  # fmt: skip
         assert needed in source, needed
 
 
@@ -64,3 +67,5 @@ def test_notebook_runs_with_nbmake(tmp_path: Path) -> None:
     out = tmp_path / "out"
     assert (out / "replay.html").stat().st_size > 10_000
     assert any((out / "sweep-4" / "runs").glob("*.parquet"))
+    held = pd.read_parquet(out / "tune-4" / "heldout.parquet")  # the tuning section ran
+    assert {"best", "hl", "rsii", "rs"} <= set(held.heuristic) and (held.run >= 1_000_000).all()

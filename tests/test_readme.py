@@ -47,6 +47,10 @@ NOT_RUN: tuple[tuple[str, str], ...] = (
     (r"--scheduler\b", "needs a running Dask cluster (dask scheduler / SLURM)"),
     (r"\bbig\.toml\b", "a placeholder for the reader's own large sweep, on a cluster"),
     (r"^emoswarm explore\b", "serves the live app until it is stopped"),
+    (
+        r"--storage\s+postgresql://",
+        "needs a PostgreSQL server (tests/test_tune_cluster.py runs one)",
+    ),
 )
 
 #: make targets: what they run (None: run it as it is, with make, in the repository).
@@ -69,6 +73,11 @@ REDUCTIONS: tuple[tuple[str, str, str], ...] = (
     (r"$", " --every 150", "animate"),
     # sweeps (their files' runs are cut to 3 when examples/ is copied): two worker processes
     (r"^(?!.*--workers)(.*)$", r"\1 --workers 2", "sweep"),
+    # tunes (their files' runs and held-out runs are cut when examples/ is copied): the file's
+    # budget becomes 3 trials and a larger --trials 4 (it continues the same study), two workers
+    (r"--trials(\s+|=)\d+", r"--trials\g<1>4", "tune"),
+    (r"^(emoswarm tune)(?!.*--trials)(.*)$", r"\1\2 --trials 3", "tune"),
+    (r"^(?!.*--workers)(.*)$", r"\1 --workers 2", "tune"),
 )
 
 
@@ -179,8 +188,9 @@ def test_every_readme_command_runs_in_a_fresh_folder(tmp_path, monkeypatch):
     commands = [s for s in steps if s.kind == "command"]
     assert len(commands) >= 10, "the README's commands were not found"
     shutil.copytree(ROOT / "examples", tmp_path / "examples")
-    for example in (tmp_path / "examples").glob("*.toml"):  # the sweeps, at the test's sizes
+    for example in (tmp_path / "examples").glob("*.toml"):  # sweeps and tunes, at test sizes
         text = re.sub(r"(?m)^runs = \d+", "runs = 3", example.read_text(encoding="utf-8"))
+        text = re.sub(r"(?m)^heldout_runs = \d+", "heldout_runs = 4", text)
         example.write_text(text, encoding="utf-8")
     before = _git_status()
     monkeypatch.chdir(tmp_path)

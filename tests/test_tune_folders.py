@@ -115,11 +115,13 @@ def test_tune_records_its_environment_and_a_resume_keeps_it(tmp_path, tune_file,
     report = (out / "report.md").read_text()
     assert f"emoswarm {environment()['emoswarm']}" in report and "numba" in report
 
-    # another numpy than the one the study was started with: a warning, the record kept
+    # another numpy than the one the study was started with: a warning, the record kept; and
+    # a larger budget in the tune file continues the study (the budget is not its identity)
     stored["environment"]["numpy"] = "0.0.1"
     write_toml(stored, out / "tune.toml")
+    tune_file.write_text(TUNE.replace("trials = 4", "trials = 3"))
     with pytest.warns(EnvironmentMismatchWarning, match="numpy 0.0.1"):
-        again = small_tune(out, tune_file, client, trials=3, heldout=False, report=False)
+        again = small_tune(out, tune_file, client, heldout=False, report=False)
     assert again.resumed and again.told == 1
     assert tomllib.loads((out / "tune.toml").read_text())["environment"]["numpy"] == "0.0.1"
 

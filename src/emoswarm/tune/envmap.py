@@ -132,11 +132,9 @@ def _env_plan(plan: Any, env: dict[str, Any], label: str) -> Any:
     import hashlib
 
     digest = hashlib.sha256(fp.encode()).hexdigest()
-    resolved = hashlib.sha256((plan.resolved + json.dumps(env, sort_keys=True)).encode())
     stored = {**plan.stored, "fingerprint": digest, "env": env}  # [environment]: provenance
-    return replace(
-        plan, scenarios=(base,), fingerprint=digest, stored=stored, resolved=resolved.hexdigest()
-    )
+    folder = {**plan.folder, "env": env}
+    return replace(plan, scenarios=(base,), fingerprint=digest, stored=stored, folder=folder)
 
 
 def fit_map(

@@ -32,7 +32,7 @@ from __future__ import annotations
 import hashlib
 import json
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib.metadata import version
 from pathlib import Path
 from typing import Any, Literal
@@ -237,17 +237,12 @@ class TunePlan:
     metrics: tuple[tuple[str, str], ...]  # (metric, direction) as written in the file
     fingerprint: str  # the study's identity (with the emoswarm version)
     stored: dict[str, Any]  # what DIR/tune.toml holds (with the environment added on writing)
-    resolved: str = ""  # the identity without the emoswarm version: the output folder's
+    folder: dict[str, Any] = field(default_factory=dict)  # the output folder's identity
 
     def folder_identity(self) -> dict[str, Any]:
         """The identity the output folder is claimed with (:func:`emoswarm.outdir.claim`):
-        the tune file as read, the drawn environment (``env``) of a threshold map's search, and a digest
-        of everything resolved from them (scenarios, heuristic, space)."""
-        return {
-            "tune": self.stored["tune"],
-            "env": self.stored.get("env"),
-            "resolved": self.resolved,
-        }
+        the fingerprint's content without the emoswarm version, readably."""
+        return self.folder
 
     @property
     def directions(self) -> list[str]:
@@ -342,10 +337,17 @@ def plan_tune(
         "environments": None if spec.environments is None else spec.environments.model_dump(),
     }
     fingerprint = hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()
-    # The output folder's identity leaves the emoswarm version out, so that a folder of another
-    # version is refused by provenance.check_resume, with a message naming the two versions.
+    # The output folder's identity: what the study's depends on, readably (a refusal names the
+    # keys that differ), the resolved scenarios and heuristic as a digest. It leaves out the
+    # emoswarm version, so that a folder of another version is refused by check_resume with a
+    # message naming both versions, and the budget (trials, timeout): more trials continue.
     del identity["emoswarm"]
-    resolved = hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()
+    folder = {k: v for k, v in identity.items() if k not in ("scenarios", "heuristic")}
+    folder |= {
+        "scenarios": [c.name for c in scenarios],
+        "heuristic": heuristic.name,
+        "resolved": hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest(),
+    }
     stored = {"fingerprint": fingerprint, "tune": spec.model_dump(mode="json", exclude_none=True)}
     return TunePlan(
         spec,
@@ -358,7 +360,7 @@ def plan_tune(
         metrics,
         fingerprint,
         stored,
-        resolved,
+        folder,
     )
 
 
