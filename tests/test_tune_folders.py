@@ -9,6 +9,7 @@ refused (exit 2), under other library versions it warns and keeps the record.
 
 from __future__ import annotations
 
+import signal
 import tomllib
 from pathlib import Path
 
@@ -179,3 +180,38 @@ def test_ctrl_c_exits_130_keeps_the_trials_and_the_same_command_resumes(
     for _, row in retried.iterrows():
         orig = failed[failed.trial == int(row.retry_of)].iloc[0]
         assert [row[k] for k in keys] == [orig[k] for k in keys]
+
+
+@pytest.mark.timeout(600)
+def test_ctrl_c_of_a_real_tune_process_is_quiet(tmp_path, tune_file):
+    """SIGINT to the process group, as a terminal's Ctrl-C: exit 130, what was kept, no
+    traceback and none of Dask's chatter; the LocalCluster's workers are gone."""
+    import sqlite3
+
+    from test_interrupt import Proc, group_gone, wait_for
+
+    tune_file.write_text(TUNE.replace("trials = 4", "trials = 500"))
+    out = tmp_path / "t"
+    proc = Proc(["tune", str(tune_file), "--out", str(out), "--workers", "1", "--no-progress"],
+                tmp_path, "tune")  # fmt: skip
+
+    def one_complete() -> bool:
+        try:
+            with sqlite3.connect(out / "study.db", timeout=1) as db:
+                rows = db.execute("select count(*) from trials where state = 'COMPLETE'")
+                return rows.fetchone()[0] >= 1
+        except sqlite3.Error:
+            return False
+
+    try:
+        wait_for(one_complete, proc, "the first complete trial")
+        proc.signal(signal.SIGINT)
+        rc, _, err = proc.wait()
+        assert group_gone(proc.p.pid), "worker processes outlived the interrupted tune"
+    finally:
+        proc.stop()
+    assert rc == 130, err
+    assert "interrupted. Kept the study in" in err and "trial(s) complete" in err, err
+    assert "run the same command again to resume: emoswarm tune" in err, err
+    for noise in ("Traceback", "CancelledError", "distributed.", "KeyboardInterrupt"):
+        assert noise not in err, err

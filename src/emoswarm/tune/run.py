@@ -54,6 +54,7 @@ __all__ = [
     "GRACE",
     "HEARTBEAT",
     "TuneResult",
+    "check_stored",
     "make_sampler",
     "kept_trials",
     "open_study",
