@@ -52,8 +52,8 @@ from emoswarm.tune import load_tune
     "--force",
     is_flag=True,
     help="Start --out afresh: empty a folder that an emoswarm command made (everything in it "
-    "goes) and replace this tune file's study in --storage. A folder that emoswarm did not "
-    "make is never deleted.",
+    "goes, study.db included), and replace a study of another tune file under the same name "
+    "in --storage. A folder that emoswarm did not make is never deleted.",
 )
 @click.option("--heldout/--no-heldout", default=True, help="Run the held-out check at the end.")
 @click.option("--progress/--no-progress", default=True, help="Show a progress bar.")
