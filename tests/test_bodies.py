@@ -32,7 +32,13 @@ def min_gap_share(x: np.ndarray, y: np.ndarray, radius: float) -> float:
 
 
 def test_defaults_are_the_point_model_tables_from_before_the_body_model():
-    """Every body option at its default: the tables computed before this change, exactly."""
+    """Every body option at its default: the point model's tables from before the body model.
+
+    The tables were made with ``scripts/point_model_tables.py`` run on the kernel without the
+    body model, the kernel branch's tip aad20a0 (``git worktree add --detach /tmp/k aad20a0``,
+    then ``PYTHONPATH=/tmp/k/src .venv/bin/python scripts/point_model_tables.py``): runs 0-3
+    and 17, seed 7, of paper-a and paper-b with rs, rsii and hl.
+    """
     expected = json.loads(DATA.read_text())
     for cell, cols in expected.items():
         scenario, h = cell.split("/")

@@ -77,12 +77,14 @@ from emoswarm.engine.rng import (
     STREAM_SCATTER_A,
     STREAM_SCATTER_R,
     STREAM_TURN,
+    bits,
     draw,
     mix64,
     run_key,
     step_key,
     uniform,
 )
+from emoswarm.engine.rng import heading as unit_heading
 
 #: Bodies never overlap by more than this share of a diameter (rounding; tests check it).
 OVERLAP_TOLERANCE = 1e-6
@@ -560,10 +562,15 @@ def plan(
         h = heading[i]
         if b == RANDOM_SEARCH:
             turn = _avoid_turn(bp, x, y, h, i, body_start, body_items, geo) if avoid else 0.0
+            if turn == 0.0 and bp.turn_free:
+                # The point kernel's own heading (rng.heading), so that points walk its walk.
+                ux, uy = unit_heading(bits(hk, i, STREAM_HEADING))
+                heading[i] = np.arctan2(uy, ux)
+                move_x[i] = l * ux
+                move_y[i] = l * uy
+                continue
             if turn != 0.0:
                 h = _wrap(h + turn)
-            elif bp.turn_free:
-                h = TWO_PI * draw(hk, i, STREAM_HEADING)
             else:
                 h = _wrap(h + bp.max_turn * (2.0 * draw(hk, i, STREAM_TURN) - 1.0))
             heading[i] = h
@@ -837,7 +844,7 @@ def before_move(p: Params, bp: BodyParams, s: kernel.State, e: Extra, key: uint6
     """Bin the inviters and the bodies, then plan every searching robot's move (stage 1a)."""
     heard = s.tally[T_INVITERS] > 0
     if heard:
-        kernel._bin_inviters(
+        kernel.bin_inviters(
             p,
             s.x,
             s.y,
@@ -896,6 +903,8 @@ def after_move(p: Params, bp: BodyParams, s: kernel.State, key: uint64, t: int) 
     )
     kernel.graze(
         p,
+        key,
+        t,
         s.behaviour,
         s.load,
         s.grazed,
@@ -905,15 +914,16 @@ def after_move(p: Params, bp: BodyParams, s: kernel.State, key: uint64, t: int) 
         s.tally,
         s.graze_start,
         s.graze_items,
-        key,
-        t,
     )
-    kernel.update_robots(
+    kernel.emotions_and_invites(
         p,
+        0,
+        p.robots,
         s.behaviour,
         s.grazed,
         s.hunger,
         s.loneliness,
+        s.inviting,
         s.x,
         s.y,
         s.patch,
@@ -921,12 +931,8 @@ def after_move(p: Params, bp: BodyParams, s: kernel.State, key: uint64, t: int) 
         s.near_items,
         s.graze_start,
         s.graze_items,
-        0,
-        p.robots,
     )
-    kernel.decide_invites(
-        p, s.grazed, s.behaviour, s.hunger, s.loneliness, s.inviting, s.inviters, s.tally
-    )
+    kernel.tally_invites(p, s.inviting, s.tally, s.graze_start, s.graze_items)
 
 
 @njit(cache=True)
@@ -992,11 +998,28 @@ def simulate_runs(
 ) -> np.ndarray:
     """Many runs of the body model in parallel: row q of the result is run ``runs[q]``'s tallies."""
     out = np.empty((runs.shape[0], 5))
-    rec = kernel.empty_record()
+    rec = _empty_record()
     rh = np.zeros((1, 1))
     for q in prange(runs.shape[0]):
         out[q] = simulate_run(p, bp, seed, runs[q], curves[q], False, rec, rh)
     return out
+
+
+@njit(cache=True)
+def _empty_record() -> tuple:
+    """A record of the right types and no rows, for runs that are not recorded."""
+    return (
+        np.zeros((1, 1)),
+        np.zeros((1, 1)),
+        np.zeros((1, 1), np.int8),
+        np.zeros((1, 1), np.bool_),
+        np.zeros((1, 1)),
+        np.zeros((1, 1)),
+        np.zeros((1, 1)),
+        np.zeros((1, 1)),
+        np.zeros((1, 1)),
+        np.zeros((1, 1)),
+    )
 
 
 # --------------------------------------------------------------------------- batches (Python)
@@ -1038,7 +1061,7 @@ def run_batch(
     """engine.run_batch for a configuration with the body model on (either physics engine)."""
     import numba
 
-    from emoswarm.engine import BatchResult, Record
+    from emoswarm.engine import UNITS_PER_PREY, BatchResult, Record
 
     p, bp = make_body_params(config, p)
     engine = config.physics.engine
@@ -1061,6 +1084,8 @@ def run_batch(
     for r in idx[: max(0, record)]:
         rec, heading = _records(p, bp, int(seed), int(r), engine)
         x, y, b, inv, h, lo, load, prey, px, py = rec
+        load /= UNITS_PER_PREY  # the kernel's units, back to prey (engine._record)
+        prey /= UNITS_PER_PREY
         records.append(
             Record(
                 int(r),
@@ -1083,12 +1108,12 @@ def run_batch(
     sth[sth < 0] = np.nan
     return BatchResult(
         runs=idx,
-        prey_total=float(p.patch_content.sum()),
-        prey_removed=tallies_[:, 0].copy(),
+        prey_total=float(p.patch_content.sum()) / UNITS_PER_PREY,
+        prey_removed=tallies_[:, 0] / UNITS_PER_PREY,
         invite_steps=tallies_[:, 1].copy(),
         graze_steps=tallies_[:, 2].copy(),
         robots_full=tallies_[:, 3].copy(),
         steps_to_half=sth,
-        curves=curves.astype(np.float32),
+        curves=(curves / UNITS_PER_PREY).astype(np.float32),
         records=tuple(records),
     )
