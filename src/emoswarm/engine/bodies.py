@@ -37,8 +37,10 @@ this module's step equals the point kernel's exactly (tests/test_bodies.py check
 
 A step here is the kernel's step with stages 1 and 2 replaced: :func:`plan` (listen, choose
 heading and displacement), :func:`resolve` (move without overlap; ``engine/chipmunk.py`` does
-this part with pymunk instead), :func:`detect` (with the detect probability); grazing,
-emotions and invites are the kernel's own stages.
+this part with pymunk instead), :func:`detect` (with the detect probability); then the
+kernel's own stages ``graze``, ``emotions_and_invites`` and ``tally_invites``. With any
+heading allowed (max_turn >= pi) a random-search step is the kernel's: the unit vector
+``rng.heading`` of the same draw, times l (its angle is kept as the robot's heading).
 """
 
 from __future__ import annotations
@@ -760,7 +762,7 @@ def detect(
     key: uint64,
     step: int,
 ) -> None:
-    """Stage 2 (kernel.detect_robots) with the detect probability and bodies' arrival.
+    """Stage 2 (kernel.move_and_detect's detection) with the detect probability and arrival.
 
     A robot whose centre is on a patch with prey left notices it with probability
     sensing.detect_probability. A recruit that reached its target (a body: touches it) and
