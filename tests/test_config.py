@@ -198,6 +198,13 @@ FLOAT_KEYS = [
     "loneliness.step_up",
     "loneliness.step_down",
     "loneliness.company_radius",
+    # robots with bodies (engine/bodies.py)
+    "robots.radius",
+    "robots.max_turn",
+    "robots.avoidance_range",
+    "sensing.detect_probability",
+    "radio.loss_probability",
+    "radio.range_noise",
 ]
 
 
