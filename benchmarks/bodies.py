@@ -159,7 +159,7 @@ def report_lines(b: dict) -> list[str]:
     chip_ns = float(np.mean([c["chip_ns"] for c in chip]))
     kern_ns = float(np.mean([c["kernel_ns"] for c in chip]))
     lines = [
-        "## 4. Robots with bodies",
+        "## 6. Robots with bodies",
         "",
         f"benchmarks/bodies.py. 60 robots: {s['runs']} runs of {s['steps']} steps, hl, one "
         "thread; bodies-a has every body option on (radius 0.35, turn limit, avoidance, detect "

@@ -236,7 +236,7 @@ def report(res: dict) -> list[str]:
     """The section of benchmarks/RESULTS.md."""
     c, f = res["change"], res["frames"]
     lines = [
-        "## 4. The live app (`emoswarm explore`)",
+        "## 7. The live app (`emoswarm explore`)",
         "",
         f"Change to figures: paper-a, {c['runs']} runs of {c['steps']} steps, hl, a new "
         "invite.range each repeat, through the app's background worker (benchmarks/explore.py).",

@@ -98,7 +98,7 @@ def bench_tune(quick: bool = False) -> dict:
 def tune_section(res: dict) -> str:
     """The benchmark's lines for RESULTS.md."""
     lines = [
-        "## emoswarm tune",
+        "## 5. Learning thresholds (`emoswarm tune`)",
         "",
         f"{res['runs_per_trial']} runs per trial on paper-a ({res['steps']} steps), TPE, two "
         "trials in flight, SQLite storage. Optuna's share: time in ask/tell and storage over "
