@@ -147,7 +147,10 @@ def _complete(url: str, name: str, out: Path | None = None) -> int:
 
 def test_client_sigkilled_mid_search_resumes(cluster, tmp_path):
     address, _ = cluster
-    path, plan = _plan(tmp_path, trials=14, steps=600)
+    # Enough trials that the kill lands mid-search however fast the engine is (a trial here is
+    # well under a second; 14 of them could all finish before the kill arrived).
+    total = 60
+    path, plan = _plan(tmp_path, trials=total, steps=1500)
     out = tmp_path / "out"
     log = tmp_path / "client.log"
     url = f"sqlite:///{out / 'study.db'}"
@@ -166,7 +169,7 @@ def test_client_sigkilled_mid_search_resumes(cluster, tmp_path):
     states = [t.state.name for t in study.trials]
     running = [t for t in study.trials if t.state.name == "RUNNING"]
     done_before = states.count("COMPLETE")
-    assert 4 <= done_before < 14
+    assert 4 <= done_before < total
     assert len(running) <= plan.spec.parallel  # at most the trials in flight are lost
     again = _start(path, out, address, log, "--no-heldout")
     try:
@@ -175,7 +178,7 @@ def test_client_sigkilled_mid_search_resumes(cluster, tmp_path):
         _stop(again)
     study = optuna.load_study(study_name=plan.study_name, storage=url)
     complete = [t for t in study.trials if t.state.name == "COMPLETE"]
-    assert len(complete) == 14
+    assert len(complete) == total
     failed = [t for t in study.trials if t.state.name == "FAIL"]
     assert {t.number for t in failed} == {t.number for t in running}
     for t in failed:  # each stale trial was run again, with its parameters
