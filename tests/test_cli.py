@@ -113,6 +113,20 @@ def test_listing_commands():
     assert "range = 12" in cfg and "[release]" in cfg
 
 
+def test_every_command_module_registers_its_commands_by_name():
+    """Each cli module's COMMANDS are on the group under their own names (a decorator that
+    hid a command's name once left `explore` out and listed a 'decorator' instead)."""
+    import emoswarm.cli as cli
+
+    expected = set()
+    for name in ("run", "reproduce", "viewer", "sweep", "tune", "explore"):
+        module = __import__(f"emoswarm.cli.{name}", fromlist=["COMMANDS"])
+        expected |= {c.name for c in module.COMMANDS}
+    assert {"run", "config", "reproduce", "view", "animate", "sweep", "tune", "explore"} <= expected
+    assert set(cli.main.commands) == expected
+    assert "decorator" not in invoke("--help").output
+
+
 def test_progress_bar_only_on_a_terminal_unless_asked(tmp_path):
     args = ["run", "paper-a", "-n", "70", "--set", "steps=20", "--set", "robots.count=5"]
     quiet = CliRunner().invoke(main, args)  # CliRunner's stderr is not a terminal
