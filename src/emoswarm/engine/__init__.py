@@ -298,9 +298,12 @@ def run_batch(
     )
 
 
-def _record(p: Params, seed: int, run: int) -> Record:
+def record_buffers(p: Params) -> tuple:
+    """The arrays a recorded run fills, in ``kernel.record_run``'s order: x, y, behaviour,
+    inviting, hunger, loneliness, load ([steps + 1, robots]), prey left ([steps + 1, patches]),
+    prey x and y ([1, patches])."""
     t1, n, k = p.steps + 1, p.robots, p.patch_content.shape[0]
-    rec = (
+    return (
         np.zeros((t1, n)),
         np.zeros((t1, n)),
         np.zeros((t1, n), np.int8),
@@ -312,6 +315,10 @@ def _record(p: Params, seed: int, run: int) -> Record:
         np.zeros((1, k)),
         np.zeros((1, k)),
     )
+
+
+def _record(p: Params, seed: int, run: int) -> Record:
+    rec = record_buffers(p)
     curve = np.zeros(p.steps)
     kernel.record_run(p, seed, run, curve, rec)
     x, y, b, inv, h, lo, load, prey, px, py = rec

@@ -1028,20 +1028,10 @@ def _empty_record() -> tuple:
 
 
 def _records(p: Params, bp: BodyParams, seed: int, run: int, engine: str) -> tuple:
-    t1, n, k = p.steps + 1, p.robots, p.patch_content.shape[0]
-    rec = (
-        np.zeros((t1, n)),
-        np.zeros((t1, n)),
-        np.zeros((t1, n), np.int8),
-        np.zeros((t1, n), np.bool_),
-        np.zeros((t1, n)),
-        np.zeros((t1, n)),
-        np.zeros((t1, n)),
-        np.zeros((t1, k)),
-        np.zeros((1, k)),
-        np.zeros((1, k)),
-    )
-    heading = np.zeros((t1, n))
+    from emoswarm.engine import record_buffers
+
+    rec = record_buffers(p)
+    heading = np.zeros((p.steps + 1, p.robots))
     curve = np.zeros(p.steps)
     if engine == "chipmunk":
         from emoswarm.engine import chipmunk
