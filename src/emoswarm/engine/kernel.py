@@ -152,11 +152,14 @@ class State(NamedTuple):
     # Indices of the run's patches, fixed once they are placed:
     patch_cell_start: np.ndarray  # int32[patch_cells**2 + 1]: CSR, patches that reach a cell
     patch_cell_items: np.ndarray  # int32[...]
+    patch_cell_x: np.ndarray  # float64[...]: the centre of patch_cell_items[q], beside it
+    patch_cell_y: np.ndarray
     near_start: np.ndarray  # int32[patches + 1]: CSR, patches whose robots can keep company
     near_items: np.ndarray  # int32[...]
     # Scratch rebuilt in every step (see SCRATCH):
     invite_start: np.ndarray  # int32[invite_cells**2 + 1]: CSR, last step's inviters by cell
     invite_items: np.ndarray  # int32[robots]
+    invite_near: np.ndarray  # uint8[invite_cells**2]: 1 where the cell or a neighbour has one
     invite_reps: np.ndarray  # int32[robots]: inviters, one per position
     graze_start: np.ndarray  # int32[patches + 1]: CSR, grazing robots by patch, index order
     graze_items: np.ndarray  # int32[robots]
@@ -167,6 +170,7 @@ SCRATCH = (
     "demand",
     "invite_start",
     "invite_items",
+    "invite_near",
     "invite_reps",
     "graze_start",
     "graze_items",
@@ -291,10 +295,13 @@ def initial_state(p: Params, key: uint64) -> State:
         np.zeros(5),  # tally
         cell_start,
         cell_items,
+        prey_x[cell_items],  # patch_cell_x
+        prey_y[cell_items],  # patch_cell_y
         near_start,
         near_items,
         np.zeros(p.invite_cells * p.invite_cells + 1, np.int32),  # invite_start
         np.zeros(n, np.int32),  # invite_items
+        np.zeros(p.invite_cells * p.invite_cells, np.uint8),  # invite_near
         np.zeros(n, np.int32),  # invite_reps
         np.zeros(k + 1, np.int32),  # graze_start
         np.zeros(n, np.int32),  # graze_items
@@ -309,7 +316,7 @@ def initial_state(p: Params, key: uint64) -> State:
 # step, half the fixed cost of a step, until its helpers were inlined).
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def bin_inviters(
     p: Params,
     x: np.ndarray,
@@ -347,7 +354,28 @@ def bin_inviters(
     bin_points(x, y, invite_reps, n, p.invite_cells, p.field_size, invite_start, invite_items)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
+def mark_inviter_cells(p: Params, invite_start: np.ndarray, invite_near: np.ndarray) -> None:
+    """Mark the cells that hold an inviter or touch one that does (3 x 3 around each).
+
+    A robot hears an inviter only from its own cell or an adjacent one, so a robot whose cell is
+    unmarked skips the scan of the nine cells: in a big field most robots are far from every
+    inviter, and the mark is one byte in a small array where the scan reads nine cells' lists.
+    """
+    nc = p.invite_cells
+    for c in range(nc * nc):
+        invite_near[c] = 0
+    for cy in range(nc):
+        for cx in range(nc):
+            c = cy * nc + cx
+            if invite_start[c + 1] == invite_start[c]:
+                continue
+            for gy in range(max(0, cy - 1), min(nc, cy + 2)):
+                for gx in range(max(0, cx - 1), min(nc, cx + 2)):
+                    invite_near[gy * nc + gx] = 1
+
+
+@njit(inline="always", cache=True, error_model="numpy")
 def move_and_detect(
     p: Params,
     key: uint64,
@@ -363,11 +391,12 @@ def move_and_detect(
     tally: np.ndarray,
     invite_start: np.ndarray,
     invite_items: np.ndarray,
-    prey_x: np.ndarray,
-    prey_y: np.ndarray,
+    invite_near: np.ndarray,
     prey_left: np.ndarray,
     patch_cell_start: np.ndarray,
     patch_cell_items: np.ndarray,
+    patch_cell_x: np.ndarray,
+    patch_cell_y: np.ndarray,
 ) -> None:
     """Stages 1 and 2 for robots lo..hi-1: listen, move, and settle on a patch with prey left.
 
@@ -390,11 +419,12 @@ def move_and_detect(
         b = behaviour[i]
         if b in (GRAZING, SHUT_DOWN):
             continue
-        j = (
-            _nearest_inviter(nc, scale, x, y, invite_start, invite_items, i, range2)
-            if heard
-            else -1
-        )
+        j = -1
+        if heard:
+            cx = cell_of(x[i], scale, nc)
+            cy = cell_of(y[i], scale, nc)
+            if invite_near[cy * nc + cx]:
+                j = _nearest_inviter(nc, cx, cy, x, y, invite_start, invite_items, i, range2)
         if j >= 0:
             if b == DIRECTED_SEARCH and commit:
                 # A committed recruit switches only to a closer signal than its target.
@@ -432,13 +462,15 @@ def move_and_detect(
         best = -1
         best_d2 = r2
         for q in range(patch_cell_start[c], patch_cell_start[c + 1]):
-            k = patch_cell_items[q]
-            if prey_left[k] <= 0.0:
-                continue
-            dx = xi - prey_x[k]
-            dy = yi - prey_y[k]
+            # The centres are read beside the list, the patch's content only for a patch
+            # within reach: most robots are on no patch, and far from what the patch holds.
+            dx = xi - patch_cell_x[q]
+            dy = yi - patch_cell_y[q]
             d2 = dx * dx + dy * dy
-            if d2 < best_d2 or (d2 == best_d2 and (best < 0 or k < best)):
+            if d2 > best_d2:
+                continue
+            k = patch_cell_items[q]
+            if (d2 < best_d2 or best < 0 or k < best) and prey_left[k] > 0.0:
                 best_d2 = d2
                 best = k
         if best >= 0:
@@ -452,7 +484,8 @@ def move_and_detect(
 @njit(inline="always", cache=True)
 def _nearest_inviter(
     nc: int,
-    scale: float,
+    cx: int,
+    cy: int,
     x: np.ndarray,
     y: np.ndarray,
     start: np.ndarray,
@@ -460,9 +493,8 @@ def _nearest_inviter(
     i: int,
     range2: float,
 ) -> int:
-    """The nearest inviter within range (lowest index among equals), -1 if none is heard."""
-    cx = cell_of(x[i], scale, nc)
-    cy = cell_of(y[i], scale, nc)
+    """The nearest inviter within range of robot i in cell (cx, cy) (lowest index among
+    equals), -1 if none is heard."""
     best = -1
     best_d2 = range2
     for gy in range(max(0, cy - 1), min(nc, cy + 2)):
@@ -479,7 +511,7 @@ def _nearest_inviter(
     return best
 
 
-@njit(cache=True)
+@njit(inline="always", cache=True, error_model="numpy")
 def graze(
     p: Params,
     key: uint64,
@@ -637,7 +669,7 @@ def _insertion_sort(items: np.ndarray, a: int, b: int, key: uint64, step: uint64
         items[e] = i
 
 
-@njit(cache=True)
+@njit(inline="always", cache=True, error_model="numpy")
 def emotions_and_invites(
     p: Params,
     lo: int,
@@ -749,7 +781,7 @@ def emotional_state(
     return 2 * int(hh) + int(lh)
 
 
-@njit(cache=True)
+@njit(inline="always", cache=True, error_model="numpy")
 def tally_invites(
     p: Params,
     inviting: np.ndarray,
@@ -794,13 +826,20 @@ def _snapshot(s: State, rec: tuple, t: int) -> None:
 # --------------------------------------------------------------------------- the step, generated
 
 #: The stages of a step, in order.
-STEP = (bin_inviters, move_and_detect, graze, emotions_and_invites, tally_invites)
+STEP = (
+    bin_inviters,
+    mark_inviter_cells,
+    move_and_detect,
+    graze,
+    emotions_and_invites,
+    tally_invites,
+)
 #: Stages in which robot i writes only its own entries and reads only entries that the stage
 #: does not write: swarm_step splits them over the threads in chunks of robots.
 PER_ROBOT = (move_and_detect, emotions_and_invites)
 #: Stages that run only when a condition holds, tested by the caller: a stage that returns
 #: early keeps Numba's references to its arrays, an atomic operation each, in every step.
-WHEN = {bin_inviters: "tally[T_INVITERS] > 0"}
+WHEN = {bin_inviters: "tally[T_INVITERS] > 0", mark_inviter_cells: "tally[T_INVITERS] > 0"}
 
 
 #: Parameters a stage may take besides State fields (``lo``, ``hi``: its robots).
@@ -911,10 +950,10 @@ def _tallies(tally: np.ndarray, steps_to_half: float) -> np.ndarray:
     return out
 
 
-step = njit(cache=True)(_CALLERS["step"])
-simulate_run = njit(cache=True)(_CALLERS["simulate_run"])
-record_run = njit(cache=True)(_CALLERS["record_run"])
-swarm_step = njit(cache=True, parallel=True)(_CALLERS["swarm_step"])
+step = njit(cache=True, error_model="numpy")(_CALLERS["step"])
+simulate_run = njit(cache=True, error_model="numpy")(_CALLERS["simulate_run"])
+record_run = njit(cache=True, error_model="numpy")(_CALLERS["record_run"])
+swarm_step = njit(cache=True, parallel=True, error_model="numpy")(_CALLERS["swarm_step"])
 
 
 @njit(parallel=True, cache=True)
