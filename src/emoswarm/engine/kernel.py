@@ -27,15 +27,18 @@ lowest index, as a full scan in index order with a strict ``<`` would.
 
 How the stages get their arrays: each stage is a compiled function whose parameters are ``p``,
 then any of ``key``, ``t`` (the step), ``lo``, ``hi`` (its robots, for a stage in
-``PER_ROBOT``), then State fields *by their names*. The three callers, :func:`step`,
-:func:`simulate_run` and :func:`swarm_step`, are generated from :data:`STEP` and the stages'
-parameter lists (``_generate``; ``print(kernel.GENERATED)`` shows their source): each takes the
-State's arrays out once and hands every stage the arrays it names. Handing the State itself
-to a function, inlined or not, takes and drops a reference to each of its arrays (an atomic
-NRT_incref/NRT_decref each): through five stages per step that was most of a small swarm's
-step (perf: 60 % of a one-robot run). Numba prunes the references a small separate function
-takes to its arguments, unless an exception path leaves it (hence error_model="numpy" where a
-stage divides: its divisors are never zero).
+``PER_ROBOT``), then State fields *by their names*. The callers, :func:`step`,
+:func:`simulate_run`, :func:`record_run` and :func:`swarm_step`, are generated from
+:data:`STEP` and the stages' parameter lists (``_generate``; ``print(kernel.GENERATED)`` shows
+their source): each takes the State's arrays out once and hands every stage the arrays it
+names. Handing the State itself to a function, inlined or not, takes and drops a reference to
+each of its arrays (an atomic NRT_incref/NRT_decref each): through five stages per step that
+was most of a small swarm's step (perf: 60 % of a one-robot run). The stages are
+``inline="always"``: a call of a compiled function passes each array as seven machine words,
+and through six calls per step that was some 50 ns of the fixed cost of a step (87 ns against
+35 ns inlined, one robot, one thread). Nothing in a step may leave an exception path, which
+would keep the references to the arrays: the callers and stages use error_model="numpy" (no
+divisor in a step is ever zero) and nothing in a step allocates.
 
 To add a field to the state: add it to :class:`State` (name, dtype and size in its comment)
 and, at the same position, to the ``State(...)`` built in :func:`initial_state`; add it to
@@ -376,10 +379,8 @@ def mark_inviter_cells(p: Params, invite_start: np.ndarray, invite_near: np.ndar
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def move_and_detect(
+def listen(
     p: Params,
-    key: uint64,
-    t: int,
     lo: int,
     hi: int,
     x: np.ndarray,
@@ -387,44 +388,27 @@ def move_and_detect(
     behaviour: np.ndarray,
     target_x: np.ndarray,
     target_y: np.ndarray,
-    patch: np.ndarray,
-    tally: np.ndarray,
     invite_start: np.ndarray,
     invite_items: np.ndarray,
     invite_near: np.ndarray,
-    prey_left: np.ndarray,
-    patch_cell_start: np.ndarray,
-    patch_cell_items: np.ndarray,
-    patch_cell_x: np.ndarray,
-    patch_cell_y: np.ndarray,
 ) -> None:
-    """Stages 1 and 2 for robots lo..hi-1: listen, move, and settle on a patch with prey left.
-
-    A searching robot settles on the nearest patch with prey left whose disc it stands in
-    (lowest index among equals). A recruit that reached its target and found no prey goes back
-    to random search. (One loop for both: robot i's detection reads only its own position and
-    the patches, which no robot's move changes; the inviters it hears graze and do not move.)
-    """
-    heard = tally[T_INVITERS] > 0
+    """Stage 1 for robots lo..hi-1: a searching robot that hears an inviter in range takes the
+    nearest (lowest index among equals) as its target, in directed search; a live recruit that
+    hears none goes back to random search (a committed one keeps its target, and switches only
+    to a closer signal). Inviters graze and do not move, so this reads only their positions."""
     range2 = p.invite_range * p.invite_range
-    l = p.step_length
     commit = p.commit
     nc = p.invite_cells
     scale = nc / p.field_size
-    r2 = p.patch_radius * p.patch_radius
-    pc = p.patch_cells
-    pscale = pc / p.field_size
-    hk = step_key(key, uint64(t))
     for i in range(lo, hi):
         b = behaviour[i]
-        if b in (GRAZING, SHUT_DOWN):
+        if b == GRAZING or b == SHUT_DOWN:
             continue
         j = -1
-        if heard:
-            cx = cell_of(x[i], scale, nc)
-            cy = cell_of(y[i], scale, nc)
-            if invite_near[cy * nc + cx]:
-                j = _nearest_inviter(nc, cx, cy, x, y, invite_start, invite_items, i, range2)
+        cx = cell_of(x[i], scale, nc)
+        cy = cell_of(y[i], scale, nc)
+        if invite_near[cy * nc + cx]:
+            j = _nearest_inviter(nc, cx, cy, x, y, invite_start, invite_items, i, range2)
         if j >= 0:
             if b == DIRECTED_SEARCH and commit:
                 # A committed recruit switches only to a closer signal than its target.
@@ -438,26 +422,91 @@ def move_and_detect(
             else:
                 target_x[i] = x[j]
                 target_y[i] = y[j]
-            b = DIRECTED_SEARCH
+            behaviour[i] = DIRECTED_SEARCH
         elif b == DIRECTED_SEARCH and not commit:
-            b = RANDOM_SEARCH
+            behaviour[i] = RANDOM_SEARCH
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def lose_signal(p: Params, lo: int, hi: int, behaviour: np.ndarray) -> None:
+    """Stage 1 when nobody invited at the previous step: live recruits go back to random search."""
+    for i in range(lo, hi):
+        if behaviour[i] == DIRECTED_SEARCH:
+            behaviour[i] = RANDOM_SEARCH
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def move(
+    p: Params,
+    key: uint64,
+    t: int,
+    lo: int,
+    hi: int,
+    x: np.ndarray,
+    y: np.ndarray,
+    behaviour: np.ndarray,
+    target_x: np.ndarray,
+    target_y: np.ndarray,
+) -> None:
+    """Stage 2 for robots lo..hi-1: a step of length l, along a random heading (``rng.heading``)
+    in random search, toward the target in directed search (onto it when it is nearer than l);
+    grazing and shut-down robots stay.
+
+    No branch: every robot's heading and step toward its target are computed and a select
+    keeps the one its behaviour takes, so that the loop compiles to vector instructions.
+    """
+    l = p.step_length
+    hk = step_key(key, uint64(t))
+    for i in range(lo, hi):
+        b = behaviour[i]
+        ux, uy = heading(bits(hk, i, STREAM_HEADING))
+        dx = target_x[i] - x[i]
+        dy = target_y[i] - y[i]
+        d = np.sqrt(dx * dx + dy * dy)
+        near = d <= l
+        # (d = 0 divides by zero in lanes that take the target itself: error_model="numpy")
+        xd = target_x[i] if near else x[i] + l * dx / d
+        yd = target_y[i] if near else y[i] + l * dy / d
+        xr = x[i] + l * ux
+        yr = y[i] + l * uy
         if b == RANDOM_SEARCH:
-            ux, uy = heading(bits(hk, i, STREAM_HEADING))
-            xi = x[i] + l * ux
-            yi = y[i] + l * uy
-        else:
-            dx = target_x[i] - x[i]
-            dy = target_y[i] - y[i]
-            d = np.sqrt(dx * dx + dy * dy)
-            if d <= l:
-                xi = target_x[i]
-                yi = target_y[i]
-            else:
-                xi = x[i] + l * dx / d
-                yi = y[i] + l * dy / d
-        x[i] = xi
-        y[i] = yi
-        # detect
+            x[i] = xr
+            y[i] = yr
+        elif b == DIRECTED_SEARCH:
+            x[i] = xd
+            y[i] = yd
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def detect(
+    p: Params,
+    lo: int,
+    hi: int,
+    x: np.ndarray,
+    y: np.ndarray,
+    behaviour: np.ndarray,
+    target_x: np.ndarray,
+    target_y: np.ndarray,
+    patch: np.ndarray,
+    prey_left: np.ndarray,
+    patch_cell_start: np.ndarray,
+    patch_cell_items: np.ndarray,
+    patch_cell_x: np.ndarray,
+    patch_cell_y: np.ndarray,
+) -> None:
+    """Stage 3 for robots lo..hi-1: a searching robot that stands in the disc of a patch with
+    prey left settles there to graze (the nearest; lowest index among equals); a recruit that
+    reached its target and found no prey goes back to random search. Reads only the robot's
+    own position and the patches, which no robot's move changes."""
+    r2 = p.patch_radius * p.patch_radius
+    pc = p.patch_cells
+    pscale = pc / p.field_size
+    for i in range(lo, hi):
+        b = behaviour[i]
+        if b == GRAZING or b == SHUT_DOWN:
+            continue
+        xi = x[i]
+        yi = y[i]
         c = cell_of(yi, pscale, pc) * pc + cell_of(xi, pscale, pc)
         best = -1
         best_d2 = r2
@@ -474,11 +523,10 @@ def move_and_detect(
                 best_d2 = d2
                 best = k
         if best >= 0:
-            b = GRAZING
+            behaviour[i] = GRAZING
             patch[i] = best
         elif b == DIRECTED_SEARCH and xi == target_x[i] and yi == target_y[i]:
-            b = RANDOM_SEARCH
-        behaviour[i] = b
+            behaviour[i] = RANDOM_SEARCH
 
 
 @njit(inline="always", cache=True)
@@ -829,17 +877,25 @@ def _snapshot(s: State, rec: tuple, t: int) -> None:
 STEP = (
     bin_inviters,
     mark_inviter_cells,
-    move_and_detect,
+    listen,
+    lose_signal,
+    move,
+    detect,
     graze,
     emotions_and_invites,
     tally_invites,
 )
 #: Stages in which robot i writes only its own entries and reads only entries that the stage
 #: does not write: swarm_step splits them over the threads in chunks of robots.
-PER_ROBOT = (move_and_detect, emotions_and_invites)
+PER_ROBOT = (listen, lose_signal, move, detect, emotions_and_invites)
 #: Stages that run only when a condition holds, tested by the caller: a stage that returns
 #: early keeps Numba's references to its arrays, an atomic operation each, in every step.
-WHEN = {bin_inviters: "tally[T_INVITERS] > 0", mark_inviter_cells: "tally[T_INVITERS] > 0"}
+WHEN = {
+    bin_inviters: "tally[T_INVITERS] > 0",
+    mark_inviter_cells: "tally[T_INVITERS] > 0",
+    listen: "tally[T_INVITERS] > 0",
+    lose_signal: "tally[T_INVITERS] == 0 and not p.commit",
+}
 
 
 #: Parameters a stage may take besides State fields (``lo``, ``hi``: its robots).
