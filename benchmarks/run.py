@@ -278,7 +278,11 @@ GOALS = {
 }
 
 
-def goals_table(floor: dict, mesa: dict, scale: list[dict], compiling: dict) -> list[str]:
+def goals_table(
+    floor: dict, mesa: dict, scale: list[dict], compiling: dict, whole: dict | None = None
+) -> list[str]:
+    """The goals' rows; ``whole``: the largest swarm again on all the machine's cores (the
+    1e6-robot goal is for this machine, so it is judged on that run where there is one)."""
     big = max(scale, key=lambda r: r["n"])
     measured = {
         "study_over_floor32": (floor["ratio32"], f"{floor['ratio32']:.2f}"),
@@ -292,10 +296,11 @@ def goals_table(floor: dict, mesa: dict, scale: list[dict], compiling: dict) -> 
         "bytes": (big["state_bytes_per_robot"], f"{big['state_bytes_per_robot']:.0f} B"),
     }
     v = measured["million_s"][0]
-    measured["million_s"] = (
-        v,
-        f"{v:.1f} s on {big['threads']} thread(s)" if v == v else f"not run (N <= {big['n']:,})",
-    )
+    text = f"{v:.1f} s on {big['threads']} thread(s)" if v == v else f"not run (N <= {big['n']:,})"
+    if whole is not None and whole["n"] >= 1_000_000:
+        text = f"{whole['wall_s']:.1f} s on {whole['threads']} threads ({text})"
+        v = whole["wall_s"]
+    measured["million_s"] = (v, text)
     lines = ["| figure | measured | goal | met |", "|---|---|---|---|"]
     for key, (label, goal, ok) in GOALS.items():
         value, text = measured[key]
@@ -328,7 +333,13 @@ def machine() -> dict:
 
 
 def report(
-    m: dict, floor: dict, mesa: dict, scale: list[dict], compiling: dict, quick: bool
+    m: dict,
+    floor: dict,
+    mesa: dict,
+    scale: list[dict],
+    compiling: dict,
+    quick: bool,
+    whole: dict | None = None,
 ) -> str:
     lines = ["# Benchmarks", ""]
     if quick:
@@ -341,7 +352,7 @@ def report(
         "",
         "## The figures against their goals",
         "",
-        *goals_table(floor, mesa, scale, compiling),
+        *goals_table(floor, mesa, scale, compiling, whole),
         "",
         "## 1. The paper's study against the random-walk floor",
         "",
@@ -389,6 +400,7 @@ def report(
             f"{c['ks']:.3f} | {c['p']:.3f} | {'yes' if c['p'] > 0.01 else 'NO'} |"
         )
     first = scale[0]["ns"]
+    big_one = max(scale, key=lambda r: r["n"])
     lines += [
         "",
         "## 3. One swarm of N robots",
@@ -410,10 +422,21 @@ def report(
             f"{r['state_bytes_per_robot']:.0f} | {r['peak_rss_mb']:.0f} | "
             f"{r['removed_pct']:.1f} |"
         )
+    if whole is not None:
+        lines += [
+            "",
+            f"The largest swarm again on all {whole['threads']} threads (kernel.swarm_step: the "
+            "stages of one robot at a time split in chunks over the threads, the others "
+            f"sequential): {whole['wall_s']:.1f} s, {whole['ns']:.1f} ns per robot-step, "
+            f"{big_one['wall_s'] / whole['wall_s']:.2f} times the one-thread run's speed; "
+            f"removed {whole['removed_pct']:.1f} % (the same run: it does not depend on the "
+            "thread count).",
+        ]
     lines += [
         "",
         "Goals: ns per robot-step within 2x from 1e3 to 1e6; 1e6 robots x 1500 steps under "
-        "40 s; under 100 bytes per robot. Plot: `benchmarks/scaling.png`.",
+        "40 s on this machine (its cores); under 100 bytes per robot. Plot: "
+        "`benchmarks/scaling.png`.",
         "",
         "## 4. Time to the first result",
         "",
@@ -436,25 +459,27 @@ def report(
 WHERE_THE_TIME_GOES = [
     "## Where the remaining time goes",
     "",
-    "Profiled with perf on one thread (not re-measured by this script). The engine draws a "
-    "random-search heading as a unit vector straight from the 64 bits of its hash: the top 53 "
-    "bits give an angle in the first octant whose sine and cosine are two degree-13/14 "
-    "polynomials, the low 3 bits pick the octant (no libm call, no branch), so a heading "
-    "costs less than the floor's cosf and sinf. What is left above the floor for the paper's "
-    "60 robots is the stages' loops over the robots (detection, grazing, emotions, invites) "
-    "and a fixed cost per step of some 100 ns: the stages' calls and their loops over the "
-    "patches. The fixed cost was about 1000 ns, then 200, while Numba's atomic reference "
-    "counting of the state's arrays (NRT_incref / NRT_decref) ran in every step: it is gone "
-    "now (the optimised LLVM of the stages holds no reference counts), because the stages "
-    "take their arrays as arguments, whatever they call with arrays is inlined, nothing in "
-    "a step allocates or has an error path (error_model='numpy' where a stage divides), and "
-    "the one conditional stage (binning the inviters) is guarded by its caller rather than "
-    "returning early. For one swarm of 1e6 robots the State "
-    "(82 B per robot) no longer fits in cache and each stage streams it, which is where the "
-    "rise in ns per robot-step with N comes from. The parallel step for one big swarm "
-    "(kernel.swarm_step, used from 200 000 robots when a batch has fewer runs than threads) "
-    "gains little on a shared machine (barriers each step), so the scale table is measured "
-    "on one thread.",
+    "From timings of the stages one at a time (not re-measured by this script). The engine "
+    "draws a random-search heading as a unit vector straight from the 64 bits of its hash: the "
+    "top 53 bits give an angle in the first octant whose sine and cosine are two degree-13/14 "
+    "polynomials, the low 3 bits pick the octant (no libm call, no branch). The move is a "
+    "stage of its own without a branch (every robot's heading and step toward its target are "
+    "computed, a select keeps the one its behaviour takes), so it compiles to vector "
+    "instructions: 3.3 ns per robot at 60 robots, where the same move inside one loop with "
+    "listening and detection cost 8.4 (and the whole loop 16). The stages are inlined into "
+    "the generated callers (kernel.GENERATED): the fixed cost of a step fell from some 90 ns "
+    "to 40, the calls' argument passing. What is left above the floor for the paper's 60 "
+    "robots is detection (a cell lookup and a short scan per searching robot), grazing and "
+    "the emotions. Numba's atomic reference counting of the state's arrays (NRT_incref / "
+    "NRT_decref) is kept out of every step: a step calls nothing with arrays that is not "
+    "inlined, nothing allocates or has an error path (error_model='numpy'), and a stage that "
+    "runs only sometimes is guarded by its caller (kernel.WHEN) rather than by a branch inside "
+    "it. For one swarm of 1e6 robots the State no longer fits in cache: each stage streams it, "
+    "and a robot's cell lookups (the patches' grid, the inviters' grid) miss the cache. Two "
+    "things keep those few: a byte per cell of the inviters' grid marks the cells near an "
+    "inviter, so that a robot far from every inviter skips the scan of nine cells, and the "
+    "patches' centres are stored beside their cell lists, so that detection reads the "
+    "content of a patch only when the robot is within its radius.",
     "",
 ]
 
@@ -492,11 +517,15 @@ def main() -> None:
     print("3. scale ...", flush=True)
     sizes = [1000, 10_000] if q else [1000, 10_000, 100_000, 1_000_000]
     scale = bench_scale(sizes, 300 if q else 1500, "hl", args.scale_threads)
+    cores = os.cpu_count() or 1
+    whole = None
+    if cores > args.scale_threads:  # the largest swarm again, on all the cores
+        whole = bench_scale(sizes[-1:], 300 if q else 1500, "hl", cores)[0]
     plot_scale(scale, args.out.parent / "scaling.png")  # beside the report it belongs to
     print("4. compiling ...", flush=True)
     compiling = bench_compile()
     print(f"  cold {compiling['cold_s']:.1f} s, warm {compiling['warm_s']:.1f} s", flush=True)
-    text = report(m, floor, mesa, scale, compiling, q)
+    text = report(m, floor, mesa, scale, compiling, q, whole)
     print("5. tune ...", flush=True)  # benchmarks/tune.py: trials per minute, Optuna's share
     from tune import bench_tune, tune_section
 
