@@ -2,11 +2,13 @@
 
 A step is, in this order (MODEL.md, "Timing"):
 
-1. ``bin_inviters``: the invites broadcast at the previous step go into a grid, one per place.
-2. ``move_and_detect``: a searching robot hears those invites and picks the nearest inviter in
-   range (directed search), then moves: a random heading of length l in random search
-   (``rng.heading``), a straight step of length l toward the target in directed search; a
-   robot that now stands on a patch with prey left settles there to graze.
+1. ``bin_inviters``: the invites broadcast at the previous step go into a grid, one per place
+   (``mark_inviter_cells`` marks the cells near one); ``listen``: a searching robot hears
+   those invites and picks the nearest inviter in range (directed search); with no invites,
+   ``lose_signal`` sends live recruits back to random search.
+2. ``move``: a random heading of length l in random search (``rng.heading``), a straight step
+   of length l toward the target in directed search; ``detect``: a robot that now stands on a
+   patch with prey left settles there to graze.
 3. ``graze``: settled robots remove up to R_G each, never past their capacity nor past what the
    patch holds; a full robot shuts down.
 4. ``emotions_and_invites``: hunger falls after grazing and rises otherwise; loneliness falls
