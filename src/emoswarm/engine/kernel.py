@@ -601,9 +601,8 @@ def graze(
                 if want > 0.0:
                     _take(load, grazed, prey_left, tally, i, k, want)
     exhausted_search = p.exhausted_search
-    for i in range(behaviour.shape[0]):
-        if behaviour[i] != GRAZING:
-            continue
+    for q in range(start[start.shape[0] - 1]):  # the grazing robots (the lists hold them all)
+        i = items[q]
         if load[i] >= capacity:
             behaviour[i] = SHUT_DOWN
             tally[T_FULL] += 1.0
