@@ -27,6 +27,7 @@ refused (:func:`emoswarm.provenance.check_resume`), other library versions warn.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import socket
 import time
@@ -264,6 +265,7 @@ def trials_table(study: Any, plan: TunePlan) -> pd.DataFrame:
         row["started"] = t.datetime_start
         row["completed"] = t.datetime_complete
         row["client"] = t.user_attrs.get("client")
+        row["search_s"] = t.user_attrs.get("search_s")
         row["retry_of"] = t.system_attrs.get("failed_trial")
         rows.append(row)
     return pd.DataFrame(rows)
@@ -307,7 +309,9 @@ def _abandon(study: Any, me: str) -> None:
             if storage.set_trial_state_values(t._trial_id, state=TrialState.FAIL):
                 retry(study, storage.get_trial(t._trial_id))
         except Exception:  # a second Ctrl-C or a lost storage: the next client recovers it
-            break
+            return
+    with contextlib.suppress(Exception):  # the same: the next client finds them RUNNING
+        _flush(study)
 
 
 def _counted(study: Any) -> list[Any]:
@@ -403,9 +407,15 @@ def _run_claimed(
             own_cluster = local_cluster(workers)
             client = Client(own_cluster)
             own_client = True
+        # Alone on the folder's own storage: ask and tell in memory, each trial written through
+        # in one transaction (emoswarm.tune.storage); a shared storage is used as it is.
+        searched = _exclusive_study(study, store) if own_storage else study
         result.told, result.optuna_s, result.optuna_cpu_s = _loop(
-            plan, study, store, client, total, progress, echo, plan.spec.timeout
-        )
+            plan, searched, store, client, total, progress, echo, plan.spec.timeout,
+            exclusive=own_storage,
+        )  # fmt: skip
+        if searched is not study:
+            study = result.study = _reloaded(study, store)
         result.trials = trials_table(study, plan)
         write_table(result.trials, out / TRIALS_FILE)
         result.files.append(out / TRIALS_FILE)
@@ -427,6 +437,31 @@ def _run_claimed(
             if own_cluster is not None:
                 own_cluster.close()
     return result
+
+
+def _exclusive_study(study: Any, store: Any) -> Any:
+    """The study on an :class:`~emoswarm.tune.storage.ExclusiveStorage` over ``store``, with
+    the same sampler."""
+    import optuna
+
+    from emoswarm.tune.storage import ExclusiveStorage
+
+    fast = ExclusiveStorage(store, study.study_name)
+    return optuna.load_study(study_name=study.study_name, storage=fast, sampler=study.sampler)
+
+
+def _reloaded(study: Any, store: Any) -> Any:
+    """``study`` read again from ``store`` (what the files after the search are made from)."""
+    import optuna
+
+    return optuna.load_study(study_name=study.study_name, storage=store, sampler=study.sampler)
+
+
+def _flush(study: Any) -> None:
+    """Write an :class:`~emoswarm.tune.storage.ExclusiveStorage`'s queued changes (else none)."""
+    flush = getattr(study._storage, "flush", None)
+    if flush is not None:
+        flush()
 
 
 def kept_trials(plan: TunePlan, out: Path | str, storage: str | None = None) -> str:
@@ -459,6 +494,20 @@ def kept_trials(plan: TunePlan, out: Path | str, storage: str | None = None) -> 
     )
 
 
+def spent_s(study: Any, but: str | None = None) -> float:
+    """Seconds of search the study's budget has used: for each call of ``emoswarm tune`` (each
+    client, also on a shared storage) its wall time up to its last told trial, summed; a call
+    that told nothing counts 0. ``but``: leave that client out."""
+    from optuna.trial import TrialState
+
+    last: dict[str, float] = {}
+    for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
+        who, s = t.user_attrs.get("client"), t.user_attrs.get("search_s")
+        if who is not None and s is not None and who != but:
+            last[who] = max(last.get(who, 0.0), float(s))
+    return sum(last.values())
+
+
 def _loop(
     plan: TunePlan,
     study: Any,
@@ -470,6 +519,12 @@ def _loop(
     timeout: float | None,
     exclusive: bool = False,
 ) -> tuple[int, float, float]:
+    """Ask, simulate, tell until ``total`` trials (or ``timeout`` seconds of search in all the
+    study's calls) are spent; returns (trials told, Optuna's wall s, Optuna's CPU s).
+
+    ``exclusive``: this client is the storage's only user (the folder's own ``study.db``); it
+    counts trials locally instead of re-reading the study before each ask.
+    """
     from distributed import wait
     from optuna.trial import TrialState
     from tqdm.auto import tqdm
@@ -480,7 +535,6 @@ def _loop(
     beat = store.get_heartbeat_interval() is not None
     inflight: deque[tuple[Any, list, list, float]] = deque()
     start = time.monotonic()
-    stop = False
     told = 0
     overhead = 0.0  # seconds spent in Optuna (ask, tell, storage), for the benchmark
     overhead_cpu = 0.0  # the same as CPU time of this thread
@@ -488,6 +542,20 @@ def _loop(
     best: float | None = None
     single = len(plan.objectives) == 1
     maximize = plan.directions[0] == "maximize"
+    before = spent_s(study, but=me) if timeout is not None else 0.0
+
+    def out_of_time() -> bool:
+        if timeout is None:
+            return False
+        others = before if exclusive else spent_s(study, but=me)  # a shared study: re-read
+        return others + time.monotonic() - start >= timeout
+
+    stop = out_of_time()
+    if stop:
+        echo(
+            f"wall-time budget of {timeout:g} s already spent ({before:.1f} s in earlier calls): "
+            "no new trial; a larger --timeout continues the search"
+        )
 
     def complete() -> int:
         return len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
@@ -516,9 +584,13 @@ def _loop(
                     if len(earlier) >= total:  # another client took the last places
                         trial.set_user_attr("reason", "budget reached by another client")
                         study.tell(trial, state=TrialState.FAIL)
+                        _flush(study)
                         stop = True
                         break
                     trial.set_user_attr("client", me)
+                    # The trial (and the result told before it) is in the database before its
+                    # runs start: one transaction with an ExclusiveStorage.
+                    _flush(study)
                     if beat:
                         store.record_heartbeat(trial._trial_id)
                     overhead += time.perf_counter() - o0
@@ -538,6 +610,10 @@ def _loop(
                         for i, (c, h) in enumerate(cells)
                     ]
                     inflight.append((trial, cells, futures, time.monotonic()))
+                o0, c0 = time.perf_counter(), time.thread_time()
+                _flush(study)  # a result told and no trial asked after it: written now
+                overhead += time.perf_counter() - o0
+                overhead_cpu += time.thread_time() - c0
                 if not inflight:
                     break
                 trial, cells, futures, t0 = inflight.popleft()
@@ -557,6 +633,7 @@ def _loop(
                 values = metrics([m for m, _ in plan.metrics], tables, [c for c, _ in cells])
                 o0, c0 = time.perf_counter(), time.thread_time()
                 trial.set_user_attr("metrics", values | {"simulate_s": time.monotonic() - t0})
+                trial.set_user_attr("search_s", time.monotonic() - start)
                 study.tell(trial, [values[name] for name, _ in plan.objectives])
                 overhead += time.perf_counter() - o0
                 overhead_cpu += time.thread_time() - c0
@@ -569,7 +646,7 @@ def _loop(
                         bar.set_postfix_str(f"best {best:.4g} (trial {trial.number})")
                 else:
                     bar.set_postfix_str(f"told {told} this call")
-                if timeout is not None and time.monotonic() - start > timeout and not stop:
+                if not stop and out_of_time():
                     echo(
                         f"wall-time budget of {timeout:g} s reached: finishing the trials in flight"
                     )

@@ -1,0 +1,271 @@
+"""The study of one tune folder, read from memory and written through to its RDB storage.
+
+With the folder's own storage (``DIR/study.db``) the folder's lock makes the client the only
+process that uses the study, so nothing in the database changes behind its back. Optuna's RDB
+storage cannot know that: every ``ask`` re-reads the unfinished trials several times (the
+sampler, the waiting-trial queue, each suggested parameter), and each parameter and attribute
+is a transaction of several ORM queries (about 20 ms of CPU per trial, 5 to 10 times Optuna's
+sampling itself).
+
+:class:`ExclusiveStorage` is an :class:`optuna.storages.InMemoryStorage` loaded with the
+study's trials, which Optuna's ``ask`` and ``tell`` use as they would any storage; it remembers
+which trials changed, and :meth:`ExclusiveStorage.flush` writes them to the database in one
+transaction, through Optuna's own table models (``optuna.storages._rdb.models``): the rows of a
+new trial are inserted, and of a changed one the trial's row and the parameters, values and
+attributes that differ from what was last written. The loop flushes after each ``ask`` (before
+the trial's runs are submitted) and after each ``tell``, so the database holds every trial that
+runs and every result told, as when Optuna wrote each change itself: a killed client leaves its
+trials in flight RUNNING and loses nothing told. Study attributes are written at once. The
+database is read back by Optuna's own RDB storage (resume, files, optuna-dashboard); a test
+checks that it reads what was written, field by field.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from datetime import UTC, datetime
+from typing import Any
+
+from optuna.distributions import BaseDistribution, distribution_to_json
+from optuna.storages import InMemoryStorage, RDBStorage
+from optuna.storages._rdb import models
+from optuna.study import StudyDirection
+from optuna.trial import FrozenTrial, TrialState
+
+__all__ = ["ExclusiveStorage"]
+
+
+class ExclusiveStorage(InMemoryStorage):
+    """Study ``study_name`` of ``backend`` held in memory; changed trials go to ``backend`` on
+    :meth:`flush`.
+
+    Only for a study that no other process writes while this object is in use (the folder's
+    lock guarantees it for ``DIR/study.db``); :meth:`flush` refuses to write a new trial whose
+    number the database does not expect (another writer after all).
+    """
+
+    def __init__(self, backend: RDBStorage, study_name: str) -> None:
+        super().__init__()
+        self._backend = backend
+        self._backend_study = backend.get_study_id_from_name(study_name)
+        self._study = super().create_new_study(
+            backend.get_study_directions(self._backend_study), study_name
+        )
+        for key, value in backend.get_study_user_attrs(self._backend_study).items():
+            super().set_study_user_attr(self._study, key, value)
+        for key, value in backend.get_study_system_attrs(self._backend_study).items():
+            super().set_study_system_attr(self._study, key, value)
+        self._ids: dict[int, int] = {}  # trial id here -> trial id in the backend
+        self._written: dict[int, FrozenTrial] = {}  # each trial as last written
+        for t in backend.get_all_trials(self._backend_study, deepcopy=False):
+            tid = super().create_new_trial(self._study, template_trial=t)
+            if super().get_trial_number_from_id(tid) != t.number:
+                raise RuntimeError(f"trial numbers of study '{study_name}' are not contiguous")
+            self._ids[tid] = t._trial_id
+            self._written[tid] = super().get_trial(tid)
+        self._dirty: dict[int, None] = {}  # trials changed since the last flush, in order
+
+    def backend_trial_id(self, trial_id: int) -> int:
+        """The id in the backend of a written trial."""
+        return self._ids[trial_id]
+
+    # ------------------------------------------------------------------ study: written at once
+
+    def create_new_study(
+        self, directions: Sequence[StudyDirection], study_name: str | None = None
+    ) -> int:
+        raise NotImplementedError("ExclusiveStorage holds one study")
+
+    def delete_study(self, study_id: int) -> None:
+        raise NotImplementedError("ExclusiveStorage holds one study")
+
+    def set_study_user_attr(self, study_id: int, key: str, value: Any) -> None:
+        super().set_study_user_attr(study_id, key, value)
+        self._backend.set_study_user_attr(self._backend_study, key, value)
+
+    def set_study_system_attr(self, study_id: int, key: str, value: Any) -> None:
+        super().set_study_system_attr(study_id, key, value)
+        self._backend.set_study_system_attr(self._backend_study, key, value)
+
+    # ------------------------------------------------------------------ trials: in memory
+
+    def create_new_trial(self, study_id: int, template_trial: FrozenTrial | None = None) -> int:
+        tid = super().create_new_trial(study_id, template_trial)
+        self._dirty[tid] = None
+        return tid
+
+    def set_trial_param(
+        self,
+        trial_id: int,
+        param_name: str,
+        param_value_internal: float,
+        distribution: BaseDistribution,
+    ) -> None:
+        super().set_trial_param(trial_id, param_name, param_value_internal, distribution)
+        self._dirty[trial_id] = None
+
+    def set_trial_state_values(
+        self, trial_id: int, state: TrialState, values: Sequence[float] | None = None
+    ) -> bool:
+        changed = super().set_trial_state_values(trial_id, state, values)
+        if changed:
+            self._dirty[trial_id] = None
+        return changed
+
+    def set_trial_intermediate_value(
+        self, trial_id: int, step: int, intermediate_value: float
+    ) -> None:
+        super().set_trial_intermediate_value(trial_id, step, intermediate_value)
+        self._dirty[trial_id] = None
+
+    def set_trial_user_attr(self, trial_id: int, key: str, value: Any) -> None:
+        super().set_trial_user_attr(trial_id, key, value)
+        self._dirty[trial_id] = None
+
+    def set_trial_system_attr(self, trial_id: int, key: str, value: Any) -> None:
+        super().set_trial_system_attr(trial_id, key, value)
+        self._dirty[trial_id] = None
+
+    # ------------------------------------------------------------------ the database
+
+    def pending(self) -> int:
+        """How many trials changed since the last :meth:`flush`."""
+        return len(self._dirty)
+
+    def flush(self) -> None:
+        """Write the changed trials to the backend, in one transaction."""
+        if not self._dirty:
+            return
+        tid_of_new: dict[int, int] = {}
+        with self._backend.engine.begin() as conn:
+            rows = _Rows()
+            for tid in self._dirty:
+                t, old = super().get_trial(tid), self._written.get(tid)
+                if old is None:
+                    tid_of_new[tid] = bid = self._insert_trial(conn, t)
+                    old = _EMPTY
+                else:
+                    bid = self._ids[tid]
+                    if (old.state, old.datetime_start, old.datetime_complete) != (
+                        t.state, t.datetime_start, t.datetime_complete,
+                    ):  # fmt: skip
+                        trials = _TRIALS
+                        conn.execute(
+                            trials.update()
+                            .where(trials.c.trial_id == bid)
+                            .values(**_trial_columns(t))
+                        )
+                rows.diff(bid, old, t)
+            rows.write(conn)
+        self._ids |= tid_of_new
+        for tid in self._dirty:
+            self._written[tid] = super().get_trial(tid)
+        self._dirty = {}
+
+    def _insert_trial(self, conn: Any, t: FrozenTrial) -> int:
+        from sqlalchemy import func, select
+
+        trials = _TRIALS
+        count = select(func.count(trials.c.trial_id)).where(
+            trials.c.study_id == self._backend_study
+        )
+        stored = conn.execute(count).scalar_one()
+        if stored != t.number:
+            raise RuntimeError(
+                f"trial {t.number} would be stored as number {stored}: another process "
+                "writes to this study"
+            )
+        res = conn.execute(
+            trials.insert().values(
+                number=t.number, study_id=self._backend_study, **_trial_columns(t)
+            )
+        )
+        return int(res.inserted_primary_key[0])
+
+
+# The tables of Optuna's RDB schema (the storage checks the database's schema version when it
+# opens it; tests/test_tune_storage.py checks that Optuna reads back what is written here).
+_TRIALS = models.TrialModel.__table__
+_EMPTY = FrozenTrial(
+    number=-1, state=TrialState.RUNNING, value=None, datetime_start=None, datetime_complete=None,
+    params={}, distributions={}, user_attrs={}, system_attrs={}, intermediate_values={},
+    trial_id=-1, values=None,
+)  # fmt: skip
+
+
+def _utc(when: datetime | None) -> datetime | None:
+    """A trial time as the RDB storage keeps it: naive UTC (FrozenTrial's times are local)."""
+    return None if when is None else when.astimezone(UTC).replace(tzinfo=None)
+
+
+def _trial_columns(t: FrozenTrial) -> dict[str, Any]:
+    return {
+        "state": t.state,
+        "datetime_start": _utc(t.datetime_start),
+        "datetime_complete": _utc(t.datetime_complete),
+    }
+
+
+class _Rows:
+    """The child rows (parameters, values, intermediate values, attributes) that changed, per
+    table: deleted, then inserted, one statement per table."""
+
+    def __init__(self) -> None:
+        self.gone: dict[Any, list[tuple[int, Any]]] = {}
+        self.new: dict[Any, list[dict[str, Any]]] = {}
+
+    def diff(self, bid: int, old: FrozenTrial, t: FrozenTrial) -> None:
+        P, V = models.TrialParamModel.__table__, models.TrialValueModel.__table__
+        IV = models.TrialIntermediateValueModel
+        U, S = models.TrialUserAttributeModel.__table__, models.TrialSystemAttributeModel.__table__
+
+        def pairs(trial: FrozenTrial) -> dict[str, tuple[Any, BaseDistribution]]:
+            return {k: (v, trial.distributions[k]) for k, v in trial.params.items()}
+
+        def param(k: str, vd: tuple[Any, BaseDistribution]) -> dict[str, Any]:
+            return {
+                "param_name": k,
+                "param_value": vd[1].to_internal_repr(vd[0]),
+                "distribution_json": distribution_to_json(vd[1]),
+            }
+
+        def value(k: int, v: float) -> dict[str, Any]:
+            stored, kind = models.TrialValueModel.value_to_stored_repr(v)
+            return {"objective": k, "value": stored, "value_type": kind}
+
+        def step(k: int, v: float) -> dict[str, Any]:
+            stored, kind = IV.intermediate_value_to_stored_repr(v)
+            return {"step": k, "intermediate_value": stored, "intermediate_value_type": kind}
+
+        def attr(k: str, v: Any) -> dict[str, Any]:
+            return {"key": k, "value_json": json.dumps(v)}
+
+        values = (dict(enumerate(old.values or [])), dict(enumerate(t.values or [])))
+        for table, key, (before, after), make in (
+            (P, "param_name", (pairs(old), pairs(t)), param),
+            (V, "objective", values, value),
+            (IV.__table__, "step", (old.intermediate_values, t.intermediate_values), step),
+            (U, "key", (old.user_attrs, t.user_attrs), attr),
+            (S, "key", (old.system_attrs, t.system_attrs), attr),
+        ):
+            changed = [k for k, v in after.items() if k not in before or before[k] != v]
+            gone = [k for k in before if k not in after or k in changed]
+            self.gone.setdefault((table, key), []).extend((bid, k) for k in gone)
+            self.new.setdefault(table, []).extend(
+                {"trial_id": bid, **make(k, after[k])} for k in changed
+            )
+
+    def write(self, conn: Any) -> None:
+        from sqlalchemy import and_, or_
+
+        for (table, key), gone in self.gone.items():
+            if gone:
+                conn.execute(
+                    table.delete().where(
+                        or_(*(and_(table.c.trial_id == b, table.c[key] == k) for b, k in gone))
+                    )
+                )
+        for table, rows in self.new.items():
+            if rows:
+                conn.execute(table.insert(), rows)
