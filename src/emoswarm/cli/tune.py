@@ -29,6 +29,15 @@ from emoswarm.tune import load_tune
     help="Trials in total (continuing a study adds only the missing ones) [default: the file's].",
 )
 @click.option(
+    "--timeout",
+    type=float,
+    default=None,
+    metavar="SECONDS",
+    help="Wall-time budget of the search, summed over the study's calls like --trials "
+    "(continuing a study uses only what is left; the trials in flight are finished) "
+    "[default: the file's timeout, else none].",
+)
+@click.option(
     "--storage",
     metavar="URL",
     default=None,
@@ -61,6 +70,7 @@ def tune(
     tune_file: Path,
     out: Path,
     trials: int | None,
+    timeout: float | None,
     storage: str | None,
     scheduler: str | None,
     workers: int | None,
@@ -72,7 +82,7 @@ def tune(
 
     Run the same command again to continue the study (Ctrl-C keeps its trials).
     """
-    from emoswarm.tune.run import kept_trials, run_tune
+    from emoswarm.tune.run import check_timeout, kept_trials, run_tune
 
     if scheduler is not None and workers is not None:
         raise ConfigError(
@@ -80,6 +90,7 @@ def tune(
         )
     if trials is not None and trials < 1:
         raise ConfigError(f"--trials {trials}: must be at least 1")
+    check_timeout(timeout)
     plan = load_tune(tune_file)
     click.echo(f"tune: {plan.describe()}")
     start = time.perf_counter()
@@ -92,6 +103,7 @@ def tune(
                 plan,
                 out,
                 trials=trials,
+                timeout=timeout,
                 scheduler=scheduler,
                 workers=workers,
                 force=force,
@@ -107,6 +119,7 @@ def tune(
             plan,
             out,
             trials=trials,
+            timeout=timeout,
             storage=storage,
             scheduler=scheduler,
             workers=workers,

@@ -163,6 +163,7 @@ def run_environments(
     progress: bool = True,
     echo: Callable[[str], None] = print,
     client: Any = None,
+    timeout: float | None = None,
 ) -> list[Path]:
     """Tune per training environment, fit and write the map, judge it on held-out ones."""
     from distributed import Client
@@ -190,7 +191,17 @@ def run_environments(
         try:
             write_stored(plan, out, restart=not folder.resumed)
             return _map_and_judge(
-                plan, out, envs, features, targets, client, trials, force, progress, echo
+                plan,
+                out,
+                envs,
+                features,
+                targets,
+                client,
+                trials,
+                force,
+                progress,
+                echo,
+                timeout,
             )
         except KeyboardInterrupt:
             interrupted = True
@@ -214,6 +225,7 @@ def _map_and_judge(
     force: bool,
     progress: bool,
     echo: Callable[[str], None],
+    timeout: float | None = None,
 ) -> list[Path]:
     """The searches per environment (each in ``DIR/environments/LABEL/``), the map, the
     held-out judgement and the report."""
@@ -231,6 +243,7 @@ def _map_and_judge(
         res = run_tune(
             eplan, out / "environments" / label, trials=trials, client=client,
             force=force, progress=progress, heldout=False, report=False, echo=echo,
+            timeout=timeout,
         )  # fmt: skip
         _, best = candidates(res.study, eplan)[0]
         values = trial_values(eplan, best.params)

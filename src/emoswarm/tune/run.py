@@ -28,6 +28,7 @@ refused (:func:`emoswarm.provenance.check_resume`), other library versions warn.
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import socket
 import time
@@ -56,11 +57,13 @@ __all__ = [
     "HEARTBEAT",
     "TuneResult",
     "check_stored",
+    "check_timeout",
     "make_sampler",
     "kept_trials",
     "open_study",
     "read_stored",
     "run_tune",
+    "spent_s",
     "write_stored",
     "trial_values",
     "trials_table",
@@ -343,8 +346,13 @@ def run_tune(
     heldout: bool = True,
     report: bool = True,
     echo: Callable[[str], None] = print,
+    timeout: float | None = None,
 ) -> TuneResult:
     """Continue the plan's study to ``trials`` trials in total, then the held-out check and report.
+
+    ``trials`` and ``timeout`` (seconds of search, summed over the study's calls: see
+    :func:`spent_s`) default to the tune file's; the search stops at whichever is reached
+    first, and the trials in flight are finished.
 
     Everything is checked (folder, storage, scheduler) before anything is written. ``out`` is
     claimed (:func:`emoswarm.outdir.claim`, kind ``tune``) even when ``storage`` is elsewhere:
@@ -360,6 +368,8 @@ def run_tune(
     total = trials if trials is not None else plan.spec.trials
     if total < 1:
         raise ConfigError(f"--trials {total}: must be at least 1")
+    check_timeout(timeout)
+    budget = timeout if timeout is not None else plan.spec.timeout
     own_storage = storage is None
     if not own_storage:
         store = open_storage(storage)  # a bad URL exits before the folder is touched
@@ -367,8 +377,14 @@ def run_tune(
         check_stored(out, folder.resumed)
         return _run_claimed(
             plan, out, folder.resumed, total, store if not own_storage else None, scheduler,
-            workers, client, force, progress, heldout, report, echo,
+            workers, client, force, progress, heldout, report, echo, budget,
         )  # fmt: skip
+
+
+def check_timeout(timeout: float | None) -> None:
+    """``--timeout``: a positive, finite number of seconds (or None: the tune file's)."""
+    if timeout is not None and not (math.isfinite(timeout) and timeout > 0):
+        raise ConfigError(f"--timeout {timeout:g}: must be a positive number of seconds")
 
 
 def _run_claimed(
@@ -385,6 +401,7 @@ def _run_claimed(
     heldout: bool,
     report: bool,
     echo: Callable[[str], None],
+    timeout: float | None,
 ) -> TuneResult:
     own_storage = store is None
     own_client = False
@@ -411,8 +428,7 @@ def _run_claimed(
         # in one transaction (emoswarm.tune.storage); a shared storage is used as it is.
         searched = _exclusive_study(study, store) if own_storage else study
         result.told, result.optuna_s, result.optuna_cpu_s = _loop(
-            plan, searched, store, client, total, progress, echo, plan.spec.timeout,
-            exclusive=own_storage,
+            plan, searched, store, client, total, progress, echo, timeout, exclusive=own_storage,
         )  # fmt: skip
         if searched is not study:
             study = result.study = _reloaded(study, store)

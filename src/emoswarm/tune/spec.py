@@ -6,7 +6,7 @@ A tune file (TOML) uses the key style of sweep files::
     heuristic = "hl"                # the starting heuristic (a name or a heuristic file)
     runs = 50                       # runs per trial: run indices 0 .. runs-1, the same every trial
     seed = 0
-    trials = 60                     # budget in trials; timeout = 600 adds a wall-time budget [s]
+    trials = 60                     # budget in trials; timeout = 600 adds one in seconds
     sampler = "tpe"                 # tpe (default), nsga2, cmaes, random
     sampler_seed = 0
     parallel = 4                    # trials in flight at once (fixes which trials are asked)
@@ -90,7 +90,12 @@ class TuneSpec(_Model):
     runs: int = Field(50, ge=2, le=MAX_TUNING_RUNS, description="runs per trial")
     seed: int = Field(0, ge=0, lt=2**63, description="seed of every run")
     trials: int = Field(60, ge=1, le=1_000_000, description="trials in total")
-    timeout: float | None = Field(None, gt=0, description="wall-time budget of one call [s]")
+    timeout: float | None = Field(
+        None,
+        gt=0,
+        allow_inf_nan=False,
+        description="wall-time budget of the search, over all its calls [s]",
+    )
     sampler: Literal["tpe", "nsga2", "cmaes", "random"] = Field("tpe", description="sampler")
     sampler_seed: int = Field(0, ge=0, lt=2**32, description="seed of the sampler")
     parallel: int = Field(4, ge=1, le=4096, description="trials in flight at once")

@@ -32,6 +32,7 @@ from optuna.storages import InMemoryStorage, RDBStorage
 from optuna.storages._rdb import models
 from optuna.study import StudyDirection
 from optuna.trial import FrozenTrial, TrialState
+from sqlalchemy import and_, or_
 
 __all__ = ["ExclusiveStorage"]
 
@@ -57,13 +58,15 @@ class ExclusiveStorage(InMemoryStorage):
         for key, value in backend.get_study_system_attrs(self._backend_study).items():
             super().set_study_system_attr(self._study, key, value)
         self._ids: dict[int, int] = {}  # trial id here -> trial id in the backend
-        self._written: dict[int, FrozenTrial] = {}  # each trial as last written
+        # each trial's rows as last written (copies: Optuna's Trial edits the FrozenTrial that
+        # an InMemoryStorage hands out, and a shallow copy shares its dicts)
+        self._written: dict[int, dict[str, Any]] = {}
         for t in backend.get_all_trials(self._backend_study, deepcopy=False):
             tid = super().create_new_trial(self._study, template_trial=t)
             if super().get_trial_number_from_id(tid) != t.number:
                 raise RuntimeError(f"trial numbers of study '{study_name}' are not contiguous")
             self._ids[tid] = t._trial_id
-            self._written[tid] = super().get_trial(tid)
+            self._written[tid] = _rows(super().get_trial(tid))
         self._dirty: dict[int, None] = {}  # trials changed since the last flush, in order
 
     def backend_trial_id(self, trial_id: int) -> int:
@@ -137,33 +140,43 @@ class ExclusiveStorage(InMemoryStorage):
         """Write the changed trials to the backend, in one transaction."""
         if not self._dirty:
             return
-        tid_of_new: dict[int, int] = {}
+        ids: dict[int, int] = {}
+        written: dict[int, dict[str, Any]] = {}
+        gone: dict[str, list[tuple[int, Any]]] = {name: [] for name in _TABLES}
+        new: dict[str, list[dict[str, Any]]] = {name: [] for name in _TABLES}
         with self._backend.engine.begin() as conn:
-            rows = _Rows()
             for tid in self._dirty:
-                t, old = super().get_trial(tid), self._written.get(tid)
-                if old is None:
-                    tid_of_new[tid] = bid = self._insert_trial(conn, t)
-                    old = _EMPTY
+                t = super().get_trial(tid)
+                now = written[tid] = _rows(t)
+                before = self._written.get(tid)
+                if before is None:
+                    bid = ids[tid] = self._insert_trial(conn, t, now["trial"])
+                    before = {name: {} for name in _TABLES}
                 else:
                     bid = self._ids[tid]
-                    if (old.state, old.datetime_start, old.datetime_complete) != (
-                        t.state, t.datetime_start, t.datetime_complete,
-                    ):  # fmt: skip
-                        trials = _TRIALS
+                    if before["trial"] != now["trial"]:
                         conn.execute(
-                            trials.update()
-                            .where(trials.c.trial_id == bid)
-                            .values(**_trial_columns(t))
+                            _TRIALS.update().where(_TRIALS.c.trial_id == bid).values(**now["trial"])
                         )
-                rows.diff(bid, old, t)
-            rows.write(conn)
-        self._ids |= tid_of_new
-        for tid in self._dirty:
-            self._written[tid] = super().get_trial(tid)
+                for name in _TABLES:
+                    old, rows = before[name], now[name]
+                    changed = [k for k, row in rows.items() if old.get(k) != row]
+                    gone[name] += [(bid, k) for k in old if k not in rows or k in changed]
+                    new[name] += [{"trial_id": bid, **rows[k]} for k in changed]
+            for name, (table, key) in _TABLES.items():
+                if gone[name]:
+                    conn.execute(
+                        table.delete().where(
+                            or_(*(and_(table.c.trial_id == b, key == k) for b, k in gone[name]))
+                        )
+                    )
+                if new[name]:
+                    conn.execute(table.insert(), new[name])
+        self._ids |= ids
+        self._written |= written
         self._dirty = {}
 
-    def _insert_trial(self, conn: Any, t: FrozenTrial) -> int:
+    def _insert_trial(self, conn: Any, t: FrozenTrial, columns: dict[str, Any]) -> int:
         from sqlalchemy import func, select
 
         trials = _TRIALS
@@ -177,9 +190,7 @@ class ExclusiveStorage(InMemoryStorage):
                 "writes to this study"
             )
         res = conn.execute(
-            trials.insert().values(
-                number=t.number, study_id=self._backend_study, **_trial_columns(t)
-            )
+            trials.insert().values(number=t.number, study_id=self._backend_study, **columns)
         )
         return int(res.inserted_primary_key[0])
 
@@ -187,11 +198,16 @@ class ExclusiveStorage(InMemoryStorage):
 # The tables of Optuna's RDB schema (the storage checks the database's schema version when it
 # opens it; tests/test_tune_storage.py checks that Optuna reads back what is written here).
 _TRIALS = models.TrialModel.__table__
-_EMPTY = FrozenTrial(
-    number=-1, state=TrialState.RUNNING, value=None, datetime_start=None, datetime_complete=None,
-    params={}, distributions={}, user_attrs={}, system_attrs={}, intermediate_values={},
-    trial_id=-1, values=None,
-)  # fmt: skip
+_TABLES = {  # a trial's child rows: table and the column that tells a trial's rows apart
+    name: (model.__table__, model.__table__.c[key])
+    for name, model, key in (
+        ("params", models.TrialParamModel, "param_name"),
+        ("values", models.TrialValueModel, "objective"),
+        ("steps", models.TrialIntermediateValueModel, "step"),
+        ("user", models.TrialUserAttributeModel, "key"),
+        ("system", models.TrialSystemAttributeModel, "key"),
+    )
+}
 
 
 def _utc(when: datetime | None) -> datetime | None:
@@ -199,73 +215,36 @@ def _utc(when: datetime | None) -> datetime | None:
     return None if when is None else when.astimezone(UTC).replace(tzinfo=None)
 
 
-def _trial_columns(t: FrozenTrial) -> dict[str, Any]:
+def _rows(t: FrozenTrial) -> dict[str, Any]:
+    """Trial ``t`` as the rows of the RDB schema: the trial's columns, and per child table
+    the column values (without ``trial_id``) by key."""
+    stored_value = models.TrialValueModel.value_to_stored_repr
+    stored_step = models.TrialIntermediateValueModel.intermediate_value_to_stored_repr
+
+    def value(v: float) -> dict[str, Any]:
+        stored, kind = stored_value(v)
+        return {"value": stored, "value_type": kind}
+
+    def step(v: float) -> dict[str, Any]:
+        stored, kind = stored_step(v)
+        return {"intermediate_value": stored, "intermediate_value_type": kind}
+
     return {
-        "state": t.state,
-        "datetime_start": _utc(t.datetime_start),
-        "datetime_complete": _utc(t.datetime_complete),
-    }
-
-
-class _Rows:
-    """The child rows (parameters, values, intermediate values, attributes) that changed, per
-    table: deleted, then inserted, one statement per table."""
-
-    def __init__(self) -> None:
-        self.gone: dict[Any, list[tuple[int, Any]]] = {}
-        self.new: dict[Any, list[dict[str, Any]]] = {}
-
-    def diff(self, bid: int, old: FrozenTrial, t: FrozenTrial) -> None:
-        P, V = models.TrialParamModel.__table__, models.TrialValueModel.__table__
-        IV = models.TrialIntermediateValueModel
-        U, S = models.TrialUserAttributeModel.__table__, models.TrialSystemAttributeModel.__table__
-
-        def pairs(trial: FrozenTrial) -> dict[str, tuple[Any, BaseDistribution]]:
-            return {k: (v, trial.distributions[k]) for k, v in trial.params.items()}
-
-        def param(k: str, vd: tuple[Any, BaseDistribution]) -> dict[str, Any]:
-            return {
+        "trial": {
+            "state": t.state,
+            "datetime_start": _utc(t.datetime_start),
+            "datetime_complete": _utc(t.datetime_complete),
+        },
+        "params": {
+            k: {
                 "param_name": k,
-                "param_value": vd[1].to_internal_repr(vd[0]),
-                "distribution_json": distribution_to_json(vd[1]),
+                "param_value": d.to_internal_repr(t.params[k]),
+                "distribution_json": distribution_to_json(d),
             }
-
-        def value(k: int, v: float) -> dict[str, Any]:
-            stored, kind = models.TrialValueModel.value_to_stored_repr(v)
-            return {"objective": k, "value": stored, "value_type": kind}
-
-        def step(k: int, v: float) -> dict[str, Any]:
-            stored, kind = IV.intermediate_value_to_stored_repr(v)
-            return {"step": k, "intermediate_value": stored, "intermediate_value_type": kind}
-
-        def attr(k: str, v: Any) -> dict[str, Any]:
-            return {"key": k, "value_json": json.dumps(v)}
-
-        values = (dict(enumerate(old.values or [])), dict(enumerate(t.values or [])))
-        for table, key, (before, after), make in (
-            (P, "param_name", (pairs(old), pairs(t)), param),
-            (V, "objective", values, value),
-            (IV.__table__, "step", (old.intermediate_values, t.intermediate_values), step),
-            (U, "key", (old.user_attrs, t.user_attrs), attr),
-            (S, "key", (old.system_attrs, t.system_attrs), attr),
-        ):
-            changed = [k for k, v in after.items() if k not in before or before[k] != v]
-            gone = [k for k in before if k not in after or k in changed]
-            self.gone.setdefault((table, key), []).extend((bid, k) for k in gone)
-            self.new.setdefault(table, []).extend(
-                {"trial_id": bid, **make(k, after[k])} for k in changed
-            )
-
-    def write(self, conn: Any) -> None:
-        from sqlalchemy import and_, or_
-
-        for (table, key), gone in self.gone.items():
-            if gone:
-                conn.execute(
-                    table.delete().where(
-                        or_(*(and_(table.c.trial_id == b, table.c[key] == k) for b, k in gone))
-                    )
-                )
-        for table, rows in self.new.items():
-            if rows:
-                conn.execute(table.insert(), rows)
+            for k, d in t.distributions.items()
+        },
+        "values": {i: {"objective": i, **value(v)} for i, v in enumerate(t.values or [])},
+        "steps": {i: {"step": i, **step(v)} for i, v in t.intermediate_values.items()},
+        "user": {k: {"key": k, "value_json": json.dumps(v)} for k, v in t.user_attrs.items()},
+        "system": {k: {"key": k, "value_json": json.dumps(v)} for k, v in t.system_attrs.items()},
+    }
