@@ -57,6 +57,8 @@ def write(tmp_path: Path, text: str, name: str = "tune.toml") -> Path:
 
 BAD = {
     "unknown top key": ("trials = 6", "trials = 6\nbudget = 3", "budget"),
+    "timeout not positive": ("trials = 6", "trials = 6\ntimeout = 0", "timeout"),
+    "timeout infinite": ("trials = 6", "trials = 6\ntimeout = inf", "timeout"),
     "unknown space key": (
         '"heuristic.hunger_threshold" = [1.0, 100.0]',
         '"heuristic.hunger_treshold" = [1.0, 100.0]',
@@ -126,6 +128,10 @@ def test_bad_tune_file_exits_2_and_writes_nothing(tmp_path, case):
     "args, expected",
     [
         (["--trials", "0"], "--trials"),
+        (["--timeout", "0"], "--timeout"),
+        (["--timeout", "-3"], "--timeout"),
+        (["--timeout", "nan"], "--timeout"),
+        (["--timeout", "soon"], "--timeout"),
         (["--storage", "nosuchdb://x"], "--storage"),
         (["--scheduler", "tcp://127.0.0.1:9", "--workers", "2"], "--workers"),
     ],
@@ -242,6 +248,26 @@ def test_outputs_and_resume_to_more_trials(tuned, client):
     assert (_trials(out)["state"] == "COMPLETE").sum() == 8
     nothing = run_tune(plan, out, trials=8, client=client, progress=False, heldout=False)
     assert nothing.told == 0
+
+
+def test_wall_time_budget_counts_every_call_of_the_study(client, tmp_path):
+    plan = load_tune(write(tmp_path, TUNE))
+    out = tmp_path / "out"
+    said: list[str] = []
+    kw = {"client": client, "progress": False, "heldout": False, "report": False}
+    first = run_tune(plan, out, timeout=1e-3, echo=said.append, **kw)
+    # out of time after the first result: the other trial in flight is finished, no new one
+    assert first.told == plan.spec.parallel < plan.spec.trials
+    assert "wall-time budget of 0.001 s reached" in said[-1]
+    table = _trials(out)
+    assert (table.search_s > 0).all() and table.client.nunique() == 1
+    # the same budget again: already spent by the first call, nothing asked
+    again = run_tune(plan, out, timeout=1e-3, echo=said.append, **kw)
+    assert again.told == 0 and "already spent" in said[-1]
+    # a larger budget continues to the file's trials
+    more = run_tune(plan, out, timeout=3600, echo=said.append, **kw)
+    assert more.told == plan.spec.trials - plan.spec.parallel
+    assert len(_trials(out)) == plan.spec.trials and _trials(out).client.nunique() == 2
 
 
 def test_another_study_is_refused_unless_force(tuned, client, tmp_path):

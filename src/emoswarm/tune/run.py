@@ -550,7 +550,6 @@ def _loop(
     me = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
     beat = store.get_heartbeat_interval() is not None
     inflight: deque[tuple[Any, list, list, float]] = deque()
-    start = time.monotonic()
     told = 0
     overhead = 0.0  # seconds spent in Optuna (ask, tell, storage), for the benchmark
     overhead_cpu = 0.0  # the same as CPU time of this thread
@@ -566,6 +565,7 @@ def _loop(
         others = before if exclusive else spent_s(study, but=me)  # a shared study: re-read
         return others + time.monotonic() - start >= timeout
 
+    start = time.monotonic()
     stop = out_of_time()
     if stop:
         echo(

@@ -32,7 +32,7 @@ from optuna.storages import InMemoryStorage, RDBStorage
 from optuna.storages._rdb import models
 from optuna.study import StudyDirection
 from optuna.trial import FrozenTrial, TrialState
-from sqlalchemy import and_, or_
+from sqlalchemy import and_, bindparam, func, select
 
 __all__ = ["ExclusiveStorage"]
 
@@ -155,21 +155,16 @@ class ExclusiveStorage(InMemoryStorage):
                 else:
                     bid = self._ids[tid]
                     if before["trial"] != now["trial"]:
-                        conn.execute(
-                            _TRIALS.update().where(_TRIALS.c.trial_id == bid).values(**now["trial"])
-                        )
+                        conn.execute(_SQL["update"], {"b_trial_id": bid, **now["trial"]})
                 for name in _TABLES:
                     old, rows = before[name], now[name]
                     changed = [k for k, row in rows.items() if old.get(k) != row]
                     gone[name] += [(bid, k) for k in old if k not in rows or k in changed]
                     new[name] += [{"trial_id": bid, **rows[k]} for k in changed]
-            for name, (table, key) in _TABLES.items():
+            for name, (table, _) in _TABLES.items():
                 if gone[name]:
-                    conn.execute(
-                        table.delete().where(
-                            or_(*(and_(table.c.trial_id == b, key == k) for b, k in gone[name]))
-                        )
-                    )
+                    rows = [{"b_trial_id": b, "b_key": k} for b, k in gone[name]]
+                    conn.execute(_SQL[f"delete {name}"], rows)
                 if new[name]:
                     conn.execute(table.insert(), new[name])
         self._ids |= ids
@@ -177,22 +172,14 @@ class ExclusiveStorage(InMemoryStorage):
         self._dirty = {}
 
     def _insert_trial(self, conn: Any, t: FrozenTrial, columns: dict[str, Any]) -> int:
-        from sqlalchemy import func, select
-
-        trials = _TRIALS
-        count = select(func.count(trials.c.trial_id)).where(
-            trials.c.study_id == self._backend_study
-        )
-        stored = conn.execute(count).scalar_one()
+        stored = conn.execute(_SQL["count"], {"b_study_id": self._backend_study}).scalar_one()
         if stored != t.number:
             raise RuntimeError(
                 f"trial {t.number} would be stored as number {stored}: another process "
                 "writes to this study"
             )
-        res = conn.execute(
-            trials.insert().values(number=t.number, study_id=self._backend_study, **columns)
-        )
-        return int(res.inserted_primary_key[0])
+        values = {"number": t.number, "study_id": self._backend_study, **columns}
+        return int(conn.execute(_TRIALS.insert(), values).inserted_primary_key[0])
 
 
 # The tables of Optuna's RDB schema (the storage checks the database's schema version when it
@@ -207,6 +194,24 @@ _TABLES = {  # a trial's child rows: table and the column that tells a trial's r
         ("user", models.TrialUserAttributeModel, "key"),
         ("system", models.TrialSystemAttributeModel, "key"),
     )
+}
+
+_SQL = {  # the statements, built once (SQLAlchemy caches their compiled form)
+    "count": select(func.count(_TRIALS.c.trial_id)).where(
+        _TRIALS.c.study_id == bindparam("b_study_id")
+    ),
+    "update": _TRIALS.update()
+    .where(_TRIALS.c.trial_id == bindparam("b_trial_id"))
+    .values(
+        state=bindparam("state"),
+        datetime_start=bindparam("datetime_start"),
+        datetime_complete=bindparam("datetime_complete"),
+    ),
+} | {
+    f"delete {name}": table.delete().where(
+        and_(table.c.trial_id == bindparam("b_trial_id"), key == bindparam("b_key"))
+    )
+    for name, (table, key) in _TABLES.items()
 }
 
 
