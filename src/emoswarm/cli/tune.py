@@ -1,4 +1,5 @@
-"""``emoswarm tune``: learn a heuristic's thresholds with Optuna, simulations on Dask."""
+"""``emoswarm tune``: learn a heuristic's thresholds with Optuna, simulations on Dask; ``emoswarm
+tune-dashboard``: optuna-dashboard on a tune folder's study."""
 
 from __future__ import annotations
 
@@ -138,4 +139,95 @@ def tune(
     )
 
 
-COMMANDS = (tune,)
+DASHBOARD_PORT = 8080  # optuna-dashboard's own default
+
+
+@click.command("tune-dashboard")
+@click.argument("folder", type=click.Path(path_type=Path))
+@click.option(
+    "--storage",
+    metavar="URL",
+    default=None,
+    help="The study's storage when it is not the folder's own: the URL given to "
+    "`tune --storage` [default: sqlite:///FOLDER/study.db].",
+)
+@click.option(
+    "--port", "-p", type=click.IntRange(1, 65535), default=DASHBOARD_PORT, show_default=True,
+    help="Port to serve the dashboard on.",
+)  # fmt: skip
+@click.option(
+    "--host", default="127.0.0.1", show_default=True,
+    help="Address to listen on; 127.0.0.1 is this machine only (0.0.0.0: every interface).",
+)  # fmt: skip
+def tune_dashboard(folder: Path, storage: str | None, port: int, host: str) -> None:
+    """Serve optuna-dashboard on the study of a tune FOLDER (live while the search runs).
+
+    `optuna-dashboard FOLDER/study.db` itself refuses an SQLite file given by its name (it
+    takes a bare path for a journal file only) and wants `sqlite:///FOLDER/study.db`; this
+    finds the folder's storage and serves it. Needs `pip install 'emoswarm[tune-dashboard]'`.
+    Stop it with Ctrl-C.
+    """
+    import signal
+    import sys
+    import threading
+
+    from emoswarm.cli.explore import check_port
+    from emoswarm.outdir import folder_kind
+    from emoswarm.tune.run import STUDY_DB, default_storage, open_storage
+
+    kind = folder_kind(folder) if folder.is_dir() else None
+    if kind != "tune":
+        what = "no folder" if not folder.is_dir() else f"a folder of `emoswarm {kind}`"
+        if kind is None and folder.is_dir():
+            what = "not a folder that emoswarm made"
+        raise ConfigError(f"{folder}: {what}; give the --out folder of `emoswarm tune`")
+    if storage is None and not (folder / STUDY_DB).is_file():
+        envs = sorted(p.parent for p in folder.glob(f"environments/*/{STUDY_DB}"))
+        hint = (
+            f"; a search per environment: give one of {', '.join(str(e) for e in envs)}"
+            if envs
+            else " yet (no trial was asked), or its study is in a --storage: give that URL"
+        )
+        raise ConfigError(f"{folder}: holds no {STUDY_DB}{hint}")
+    try:
+        from optuna_dashboard import run_server
+    except ImportError:
+        raise ConfigError(
+            "tune-dashboard needs optuna-dashboard: pip install 'emoswarm[tune-dashboard]'"
+        ) from None
+    url = storage or default_storage(folder)
+    store = open_storage(url, heartbeat=False)  # a bad URL exits 2 before anything serves
+    check_port(host, port)
+    shown = "localhost" if host in ("0.0.0.0", "::") else host
+    click.echo(
+        f"emoswarm tune-dashboard: {url} on http://{shown}:{port}/dashboard/  (Ctrl-C stops it)"
+    )
+    sys.stdout.flush()
+
+    def stop(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    # The server runs in a thread: its request handler swallows a KeyboardInterrupt raised
+    # while it answers, so Ctrl-C and SIGTERM are taken here, in the main thread.
+    failed: list[BaseException] = []
+
+    def serve() -> None:
+        try:
+            run_server(store, host=host, port=port)
+        except BaseException as exc:  # reported by the main thread
+            failed.append(exc)
+
+    signal.signal(signal.SIGTERM, stop)
+    server = threading.Thread(target=serve, name="optuna-dashboard", daemon=True)
+    server.start()
+    try:
+        while server.is_alive():
+            server.join(0.5)
+    except KeyboardInterrupt:
+        click.echo("emoswarm tune-dashboard: stopped")
+        return
+    if failed:  # lost a race for the port after the check, or the like
+        raise ConfigError(f"--port {port}: cannot serve on {host}:{port} ({failed[0]})")
+
+
+COMMANDS = (tune, tune_dashboard)
