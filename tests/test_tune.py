@@ -270,6 +270,23 @@ def test_wall_time_budget_counts_every_call_of_the_study(client, tmp_path):
     assert len(_trials(out)) == plan.spec.trials and _trials(out).client.nunique() == 2
 
 
+def test_a_resume_reseeds_the_sampler_and_the_same_resumes_ask_the_same_trials(client, tmp_path):
+    plan = load_tune(write(tmp_path, TUNE))
+    kw = {"client": client, "progress": False, "heldout": False, "report": False}
+    cols = [p.key for p in plan.params]
+    tables = []
+    for name in ("a", "b"):  # 4 trials, then resumed to 8: twice the same
+        run_tune(plan, tmp_path / name, trials=4, **kw)
+        run_tune(plan, tmp_path / name, trials=8, **kw)
+        tables.append(_trials(tmp_path / name)[cols])
+    pd.testing.assert_frame_equal(tables[0], tables[1])
+    run_tune(plan, tmp_path / "c", trials=8, **kw)  # 8 in one call
+    once = _trials(tmp_path / "c")[cols]
+    pd.testing.assert_frame_equal(once.iloc[:4], tables[0].iloc[:4])
+    # after the resume the sampler was seeded from (sampler_seed, trials done): other trials
+    assert (once.iloc[4:].to_numpy() != tables[0].iloc[4:].to_numpy()).any(axis=1).all()
+
+
 def test_another_study_is_refused_unless_force(tuned, client, tmp_path):
     plan, out, _ = tuned
     other = write(tmp_path, TUNE.replace("seed = 5", "seed = 6"))
