@@ -220,6 +220,21 @@ def test_a_second_writer_is_caught(tmp_path):
     assert len(stored(tmp_path / "s.db", "s")) == 2  # nothing of the refused flush written
 
 
+def test_a_trial_changed_behind_its_back_is_caught(tmp_path):
+    backend = rdb(tmp_path / "s.db")
+    optuna.create_study(study_name="s", storage=backend)
+    storage = ExclusiveStorage(backend, "s")
+    study = optuna.load_study(study_name="s", storage=storage)
+    trial = study.ask(DISTS)
+    storage.flush()
+    other = optuna.load_study(study_name="s", storage=f"sqlite:///{tmp_path / 's.db'}")
+    other.tell(other.trials[0].number, state=TrialState.FAIL)  # say, from optuna-dashboard
+    study.tell(trial, 1.0)
+    with pytest.raises(RuntimeError, match="changed in the database by another process"):
+        storage.flush()
+    assert [t.state for t in stored(tmp_path / "s.db", "s")] == [TrialState.FAIL]
+
+
 TUNE = """
 scenario = "paper-a"
 heuristic = "hl"

@@ -11,6 +11,17 @@ at most ``parallel`` trials are in flight and results are told in the order the 
 asked, so trial k is always asked after exactly trials 0 .. k - parallel were told, whatever the
 number of workers or the order in which tasks finish.
 
+**The folder's own storage.** With ``DIR/study.db`` the folder's lock makes this client the
+study's only user, so the loop asks and tells on an in-memory copy
+(:class:`emoswarm.tune.storage.ExclusiveStorage`) and writes each trial's rows in one
+transaction: after its ask, before its runs are submitted (with the result told just before
+it), and before the client waits when no ask follows. A shared ``storage=`` URL is used through
+Optuna's RDB storage as it is, since other clients write to it.
+
+**Budgets.** ``trials`` counts the study's trials; ``timeout`` the search's wall time summed
+over the study's calls (:func:`spent_s`, from each trial's ``search_s``). Either, when reached,
+stops the asking; the trials in flight are finished.
+
 **Resuming.** Each trial is committed to the storage when it is asked and when it is told. A
 client killed mid-search leaves its in-flight trials RUNNING; the next client fails them and
 enqueues the same parameters again (Optuna's ``RetryFailedTrialCallback``), then continues to

@@ -155,7 +155,7 @@ class ExclusiveStorage(InMemoryStorage):
                 else:
                     bid = self._ids[tid]
                     if before["trial"] != now["trial"]:
-                        conn.execute(_SQL["update"], {"b_trial_id": bid, **now["trial"]})
+                        self._update_trial(conn, t, bid, before["trial"]["state"], now["trial"])
                 for name in _TABLES:
                     old, rows = before[name], now[name]
                     changed = [k for k, row in rows.items() if old.get(k) != row]
@@ -170,6 +170,18 @@ class ExclusiveStorage(InMemoryStorage):
         self._ids |= ids
         self._written |= written
         self._dirty = {}
+
+    def _update_trial(
+        self, conn: Any, t: FrozenTrial, bid: int, was: TrialState, columns: dict[str, Any]
+    ) -> None:
+        # Only from the state last written: a trial changed behind this storage's back (say,
+        # failed from optuna-dashboard) is refused, as Optuna refuses to update a finished one.
+        res = conn.execute(_SQL["update"], {"b_trial_id": bid, "b_state": was, **columns})
+        if res.rowcount != 1:
+            raise RuntimeError(
+                f"trial {t.number} was changed in the database by another process (it is no "
+                f"longer {was.name} there)"
+            )
 
     def _insert_trial(self, conn: Any, t: FrozenTrial, columns: dict[str, Any]) -> int:
         stored = conn.execute(_SQL["count"], {"b_study_id": self._backend_study}).scalar_one()
@@ -201,7 +213,7 @@ _SQL = {  # the statements, built once (SQLAlchemy caches their compiled form)
         _TRIALS.c.study_id == bindparam("b_study_id")
     ),
     "update": _TRIALS.update()
-    .where(_TRIALS.c.trial_id == bindparam("b_trial_id"))
+    .where(_TRIALS.c.trial_id == bindparam("b_trial_id"), _TRIALS.c.state == bindparam("b_state"))
     .values(
         state=bindparam("state"),
         datetime_start=bindparam("datetime_start"),
