@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import math
 import sqlite3
+import time
 import tomllib
 import warnings
+from datetime import datetime
 from pathlib import Path
 
 import optuna
@@ -176,6 +178,34 @@ def test_what_is_written_is_what_optuna_reads(tmp_path_factory, steps):
     again = ExclusiveStorage(rdb(path), "s")
     for a, b in zip(mine, again.get_all_trials(again.get_study_id_from_name("s")), strict=True):
         same(a, b)
+
+
+@pytest.fixture
+def new_york(monkeypatch):
+    """Local time 5 hours behind UTC (the RDB storage keeps UTC, a FrozenTrial local time)."""
+    monkeypatch.setenv("TZ", "America/New_York")
+    time.tzset()
+    yield
+    monkeypatch.undo()
+    time.tzset()
+
+
+def test_trial_times_survive_a_timezone_away_from_utc(tmp_path, new_york):
+    assert time.timezone != 0
+    backend = rdb(tmp_path / "s.db")
+    optuna.create_study(study_name="s", storage=backend)
+    storage = ExclusiveStorage(backend, "s")
+    study = optuna.load_study(study_name="s", storage=storage)
+    trial = study.ask(DISTS)
+    storage.flush()
+    study.tell(trial, 2.0)
+    storage.flush()
+    mine, theirs = study.trials[0], stored(tmp_path / "s.db", "s")[0]
+    assert (theirs.datetime_start, theirs.datetime_complete) == (
+        mine.datetime_start,
+        mine.datetime_complete,
+    )
+    assert abs((theirs.datetime_start - datetime.now()).total_seconds()) < 600
 
 
 def _ask_tell(study: optuna.Study, flush=lambda: None, n: int = 16) -> list[dict]:

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
-from datetime import UTC, datetime
+from datetime import datetime
 from typing import Any
 
 from optuna.distributions import BaseDistribution, distribution_to_json
@@ -32,7 +32,7 @@ from optuna.storages import InMemoryStorage, RDBStorage
 from optuna.storages._rdb import models
 from optuna.study import StudyDirection
 from optuna.trial import FrozenTrial, TrialState
-from sqlalchemy import and_, bindparam, func, select
+from sqlalchemy import and_, bindparam, func, inspect, select
 
 __all__ = ["ExclusiveStorage"]
 
@@ -227,9 +227,20 @@ _SQL = {  # the statements, built once (SQLAlchemy caches their compiled form)
 }
 
 
-def _utc(when: datetime | None) -> datetime | None:
-    """A trial time as the RDB storage keeps it: naive UTC (FrozenTrial's times are local)."""
-    return None if when is None else when.astimezone(UTC).replace(tzinfo=None)
+# The trial model's attributes behind its time columns: Optuna's model converts a FrozenTrial's
+# local time to what it stores (naive UTC since Optuna 5) through its own properties.
+_TIME_KEYS = {
+    col: inspect(models.TrialModel).get_property_by_column(_TRIALS.c[col]).key
+    for col in ("datetime_start", "datetime_complete")
+}
+
+
+def _stored_times(t: FrozenTrial) -> dict[str, datetime | None]:
+    """A trial's times as the RDB storage stores them (Optuna's model does the conversion)."""
+    row = models.TrialModel()
+    row.datetime_start = t.datetime_start
+    row.datetime_complete = t.datetime_complete
+    return {col: getattr(row, key) for col, key in _TIME_KEYS.items()}
 
 
 def _rows(t: FrozenTrial) -> dict[str, Any]:
@@ -247,11 +258,7 @@ def _rows(t: FrozenTrial) -> dict[str, Any]:
         return {"intermediate_value": stored, "intermediate_value_type": kind}
 
     return {
-        "trial": {
-            "state": t.state,
-            "datetime_start": _utc(t.datetime_start),
-            "datetime_complete": _utc(t.datetime_complete),
-        },
+        "trial": {"state": t.state, **_stored_times(t)},
         "params": {
             k: {
                 "param_name": k,
