@@ -1,9 +1,10 @@
 """The study in memory, written through to its RDB storage (emoswarm.tune.storage).
 
 What ExclusiveStorage writes is read back by Optuna's own RDBStorage, field by field, for
-every kind of change a study sees (hypothesis draws the sequences); the same sampler seed asks
-the same trials through it as through Optuna's RDB storage alone; a second writer is caught;
-and the search loop has each trial in the database before its runs are submitted.
+every kind of change a study sees (hypothesis draws the sequences), and its times also away
+from UTC; the same sampler seed asks the same trials through it as through Optuna's RDB
+storage alone; a second writer, or a trial changed behind its back, is caught; and the search
+loop has each trial in the database before its runs are submitted.
 """
 
 from __future__ import annotations
