@@ -175,9 +175,19 @@ def test_what_is_written_is_what_optuna_reads(tmp_path_factory, steps):
     assert len(mine) == len(theirs)
     for a, b in zip(mine, theirs, strict=True):
         same(a, b)
-    # and a new ExclusiveStorage loads the same (a resume)
+    # and a new ExclusiveStorage loads the same (a resume), and goes on from it: an enqueued
+    # trial is popped (a change of a loaded trial), the running ones are finished
     again = ExclusiveStorage(rdb(path), "s")
     for a, b in zip(mine, again.get_all_trials(again.get_study_id_from_name("s")), strict=True):
+        same(a, b)
+    resumed = optuna.load_study(study_name="s", storage=again)
+    resumed.tell(resumed.ask(DISTS), [1.0, 2.0])
+    for t in resumed.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        resumed.tell(t.number, [0.5, 0.5])
+    again.flush()
+    mine, theirs = resumed.get_trials(deepcopy=False), stored(path, "s")
+    assert len(mine) == len(theirs)
+    for a, b in zip(mine, theirs, strict=True):
         same(a, b)
 
 
