@@ -113,6 +113,10 @@ class BodyParams(NamedTuple):
     contact: float  # centre distance at which a sweep stops: 2 r (1 + CONTACT_MARGIN)
     max_turn: float
     turn_free: bool  # max_turn >= pi: any heading, the paper's walk
+    turn_cos: float  # cos and sin of max_turn (directed search turns by it)
+    turn_sin: float
+    avoid_cos: float  # cos and sin of the avoidance turn, min(max_turn, pi / 2)
+    avoid_sin: float
     avoidance_range: float
     detect_probability: float
     loss_probability: float
@@ -239,6 +243,10 @@ def make_body_params(config: Config, p: Params) -> tuple[Params, BodyParams]:
         contact=2.0 * r * (1.0 + CONTACT_MARGIN),
         max_turn=float(config.robots.max_turn),
         turn_free=float(config.robots.max_turn) >= math.pi,
+        turn_cos=math.cos(float(config.robots.max_turn)),
+        turn_sin=math.sin(float(config.robots.max_turn)),
+        avoid_cos=math.cos(min(float(config.robots.max_turn), 0.5 * math.pi)),
+        avoid_sin=math.sin(min(float(config.robots.max_turn), 0.5 * math.pi)),
         avoidance_range=avoid,
         detect_probability=float(config.sensing.detect_probability),
         loss_probability=float(config.radio.loss_probability),
@@ -263,13 +271,10 @@ def _pair(sk: uint64, i: int, j: int, stream: int) -> float:
 
 
 @njit(inline="always", cache=True)
-def _wrap(a: float) -> float:
-    """An angle in [-pi, pi), for |a| < 3 pi (a heading plus or minus a turn): no fmod."""
-    if a >= np.pi:
-        return a - TWO_PI
-    if a < -np.pi:
-        return a + TWO_PI
-    return a
+def _lost(sk: uint64, i: int, j: int) -> float:
+    """A draw in [0, 1) for (listener i, inviter j): is the invite lost (one mix per pair)."""
+    h = mix64(sk ^ (uint64(i) * _C_ROBOT + uint64(j) * _GOLDEN + uint64(STREAM_RADIO_LOSS)))
+    return float(h >> uint64(11)) * _TO_UNIT
 
 
 # --------------------------------------------------------------------------- release
@@ -374,7 +379,7 @@ def bin_bodies(
 # --------------------------------------------------------------------------- stage 1a: plan
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True)
 def _hear(
     p: Params,
     bp: BodyParams,
@@ -384,9 +389,9 @@ def _hear(
     start: np.ndarray,
     items: np.ndarray,
     i: int,
-    out: np.ndarray,
-) -> int:
-    """The nearest inviter heard by robot i (measured distance), -1 if none; out = its estimate.
+) -> tuple:
+    """(j, ex, ey): the nearest inviter j heard by robot i (measured distance), -1 if none,
+    and where robot i places it.
 
     Without loss or noise: the kernel's rule (true distance < range, lowest index among
     equals) and the inviter's own position.
@@ -412,12 +417,10 @@ def _hear(
                     dx = x[j] - x[i]
                     dy = y[j] - y[i]
                     d2 = dx * dx + dy * dy
-                    if d2 < near2 and not (
-                        loss > 0.0 and _pair(sk, i, j, STREAM_RADIO_LOSS) < loss
-                    ):
+                    if d2 < near2 and not (loss > 0.0 and _lost(sk, i, j) < loss):
                         near2 = d2
         if near2 == np.inf:
-            return -1
+            return -1, 0.0, 0.0
         reach = min(rng + NOISE_CUT * sd, np.sqrt(near2) + 2.0 * NOISE_CUT * sd)
         reach2 = reach * reach
     best = -1
@@ -433,7 +436,7 @@ def _hear(
                 d2 = dx * dx + dy * dy
                 if sd > 0.0 and d2 > reach2:
                     continue  # cannot be measured nearest, nor within range
-                if loss > 0.0 and _pair(sk, i, j, STREAM_RADIO_LOSS) < loss:
+                if loss > 0.0 and _lost(sk, i, j) < loss:
                     continue
                 if sd <= 0.0:
                     d = d2  # squared, as the kernel compares
@@ -447,37 +450,34 @@ def _hear(
                     best_d = d
                     best = j
                     best_true = d2
-    if best >= 0:
-        if sd <= 0.0:
-            out[0] = x[best]
-            out[1] = y[best]
-        else:
-            t = np.sqrt(best_true)
-            f = best_d / t if t > 0.0 else 0.0
-            out[0] = x[i] + f * (x[best] - x[i])
-            out[1] = y[i] + f * (y[best] - y[i])
-    return best
+    if best < 0:
+        return -1, 0.0, 0.0
+    if sd <= 0.0:
+        return best, x[best], y[best]
+    t = np.sqrt(best_true)
+    f = best_d / t if t > 0.0 else 0.0
+    return best, x[i] + f * (x[best] - x[i]), y[i] + f * (y[best] - y[i])
 
 
-@njit(cache=True, error_model="numpy")
-def _avoid_turn(
+@njit(inline="always", cache=True)
+def _avoid_side(
     bp: BodyParams,
     x: np.ndarray,
     y: np.ndarray,
-    h: float,
+    hx: float,
+    hy: float,
     i: int,
     start: np.ndarray,
     items: np.ndarray,
     geo: np.ndarray,
 ) -> float:
-    """The turn away from the nearest body sensed ahead within the avoidance range (0: none)."""
+    """Which way to turn away from the nearest body sensed ahead within the avoidance range:
+    -1 (clockwise: the body is on the left), +1 (anticlockwise), 0 (nothing sensed)."""
     x0, y0, sx, sy = geo[0], geo[1], geo[2], geo[3]
     nx = int(geo[4])
     ny = int(geo[5])
     cx = cell_of(x[i] - x0, sx, nx)
     cy = cell_of(y[i] - y0, sy, ny)
-    hx = np.cos(h)
-    hy = np.sin(h)
     reach = 2.0 * bp.radius + bp.avoidance_range
     best_d2 = reach * reach
     best = -1
@@ -499,8 +499,7 @@ def _avoid_turn(
                     side = hx * ey - hy * ex  # > 0: the body is on the left
     if best < 0:
         return 0.0
-    turn = min(bp.max_turn, 0.5 * np.pi)
-    return -turn if side > 0.0 else turn
+    return -1.0 if side > 0.0 else 1.0
 
 
 @njit(cache=True, error_model="numpy")
@@ -512,7 +511,8 @@ def plan(
     behaviour: np.ndarray,
     target_x: np.ndarray,
     target_y: np.ndarray,
-    heading: np.ndarray,
+    head_x: np.ndarray,
+    head_y: np.ndarray,
     move_x: np.ndarray,
     move_y: np.ndarray,
     arrive: np.ndarray,
@@ -528,12 +528,12 @@ def plan(
     """Stage 1a: listen (loss, noise), then each searching robot's heading and displacement.
 
     Nothing moves here; :func:`resolve` (or pymunk) moves the robots by move_x, move_y, and
-    puts a robot with ``arrive`` set exactly on its target when nothing blocks it.
+    puts a robot with ``arrive`` set exactly on its target when nothing blocks it. Headings
+    are unit vectors (head_x, head_y), turned by rotation: no angle is taken per step.
     """
     l = p.step_length
     commit = p.commit
     hk = step_key(key, uint64(step))
-    est = np.empty(2)
     avoid = bp.avoidance_range > 0.0
     dock2 = (bp.contact + bp.avoidance_range + l) ** 2
     for i in range(behaviour.shape[0]):
@@ -543,71 +543,88 @@ def plan(
         arrive[i] = False
         if b != RANDOM_SEARCH and b != DIRECTED_SEARCH:
             continue
-        j = _hear(p, bp, hk, x, y, invite_start, invite_items, i, est) if heard else -1
+        if heard:
+            j, ex, ey = _hear(p, bp, hk, x, y, invite_start, invite_items, i)
+        else:
+            j, ex, ey = -1, 0.0, 0.0
         if j >= 0:
             if b == DIRECTED_SEARCH and commit:
                 dx = target_x[i] - x[i]
                 dy = target_y[i] - y[i]
-                ex = est[0] - x[i]
-                ey = est[1] - y[i]
-                if ex * ex + ey * ey < dx * dx + dy * dy:
-                    target_x[i] = est[0]
-                    target_y[i] = est[1]
+                ex_ = ex - x[i]
+                ey_ = ey - y[i]
+                if ex_ * ex_ + ey_ * ey_ < dx * dx + dy * dy:
+                    target_x[i] = ex
+                    target_y[i] = ey
             else:
-                target_x[i] = est[0]
-                target_y[i] = est[1]
+                target_x[i] = ex
+                target_y[i] = ey
             behaviour[i] = DIRECTED_SEARCH
             b = DIRECTED_SEARCH
         elif b == DIRECTED_SEARCH and not commit:
             behaviour[i] = RANDOM_SEARCH
             b = RANDOM_SEARCH
-        h = heading[i]
+        hx = head_x[i]
+        hy = head_y[i]
         if b == RANDOM_SEARCH:
-            turn = _avoid_turn(bp, x, y, h, i, body_start, body_items, geo) if avoid else 0.0
-            if turn == 0.0 and bp.turn_free:
+            side = _avoid_side(bp, x, y, hx, hy, i, body_start, body_items, geo) if avoid else 0.0
+            if side == 0.0 and bp.turn_free:
                 # The point kernel's own heading (rng.heading), so that points walk its walk.
                 ux, uy = unit_heading(bits(hk, i, STREAM_HEADING))
-                heading[i] = np.arctan2(uy, ux)
+                head_x[i] = ux
+                head_y[i] = uy
                 move_x[i] = l * ux
                 move_y[i] = l * uy
                 continue
-            if turn != 0.0:
-                h = _wrap(h + turn)
+            if side != 0.0:
+                c = bp.avoid_cos
+                s = side * bp.avoid_sin
             else:
-                h = _wrap(h + bp.max_turn * (2.0 * draw(hk, i, STREAM_TURN) - 1.0))
-            heading[i] = h
-            move_x[i] = l * np.cos(h)
-            move_y[i] = l * np.sin(h)
+                a = bp.max_turn * (2.0 * draw(hk, i, STREAM_TURN) - 1.0)
+                c = np.cos(a)
+                s = np.sin(a)
+            ux = c * hx - s * hy
+            uy = s * hx + c * hy
+            head_x[i] = ux
+            head_y[i] = uy
+            move_x[i] = l * ux
+            move_y[i] = l * uy
             continue
         dx = target_x[i] - x[i]
         dy = target_y[i] - y[i]
         d2 = dx * dx + dy * dy
         if avoid and d2 > dock2:
-            turn = _avoid_turn(bp, x, y, h, i, body_start, body_items, geo)
-            if turn != 0.0:
-                h = _wrap(h + turn)
-                heading[i] = h
-                move_x[i] = l * np.cos(h)
-                move_y[i] = l * np.sin(h)
+            side = _avoid_side(bp, x, y, hx, hy, i, body_start, body_items, geo)
+            if side != 0.0:
+                s = side * bp.avoid_sin
+                ux = bp.avoid_cos * hx - s * hy
+                uy = s * hx + bp.avoid_cos * hy
+                head_x[i] = ux
+                head_y[i] = uy
+                move_x[i] = l * ux
+                move_y[i] = l * uy
                 continue
         if d2 == 0.0:
             arrive[i] = True
             continue
-        want = np.arctan2(dy, dx)
-        if not bp.turn_free:
-            diff = _wrap(want - h)
-            if abs(diff) > bp.max_turn:  # turn on the spot first
-                heading[i] = _wrap(h + (bp.max_turn if diff > 0.0 else -bp.max_turn))
-                continue
-        heading[i] = want
         d = np.sqrt(d2)
+        ux = dx / d
+        uy = dy / d
+        if not bp.turn_free and hx * ux + hy * uy < bp.turn_cos:
+            # further round than max_turn: turn on the spot first, toward the target's side
+            s = bp.turn_sin if hx * uy - hy * ux > 0.0 else -bp.turn_sin
+            head_x[i] = bp.turn_cos * hx - s * hy
+            head_y[i] = s * hx + bp.turn_cos * hy
+            continue
+        head_x[i] = ux
+        head_y[i] = uy
         if d <= l:
             move_x[i] = dx
             move_y[i] = dy
             arrive[i] = True
         else:
-            move_x[i] = l * dx / d
-            move_y[i] = l * dy / d
+            move_x[i] = l * ux
+            move_y[i] = l * uy
 
 
 # --------------------------------------------------------------------------- stage 1b: move
@@ -627,12 +644,9 @@ def _sweep(
     start: np.ndarray,
     items: np.ndarray,
     geo: np.ndarray,
-    hit: np.ndarray,
-) -> float:
-    """The share t in [0, 1] of the displacement (vx, vy) from (px, py) before the first contact.
-
-    hit[0] gets the body touched (-1 if none). Bodies moving apart never block.
-    """
+) -> tuple:
+    """(t, j): the share t in [0, 1] of the displacement (vx, vy) from (px, py) before the
+    first contact, and the body j touched (-1 if none). Bodies moving apart never block."""
     x0, y0, sx, sy = geo[0], geo[1], geo[2], geo[3]
     nx = int(geo[4])
     ny = int(geo[5])
@@ -641,9 +655,9 @@ def _sweep(
     a = vx * vx + vy * vy
     d2c = bp.contact * bp.contact
     best = 1.0
-    hit[0] = -1
+    hit = -1
     if a == 0.0:
-        return 1.0
+        return 1.0, -1
     for gy in range(max(0, cy - 1), min(ny, cy + 2)):
         for gx in range(max(0, cx - 1), min(nx, cx + 2)):
             c = gy * nx + gx
@@ -667,10 +681,10 @@ def _sweep(
                     if t < 0.0:
                         t = 0.0
                 # ties go to the lowest index, so the result does not depend on the grid
-                if t < best or (t == best and (hit[0] < 0 or j < hit[0])):
+                if t < best or (t == best and (hit < 0 or j < hit)):
                     best = t
-                    hit[0] = j
-    return best
+                    hit = j
+    return best, hit
 
 
 @njit(cache=True, error_model="numpy")
@@ -693,7 +707,6 @@ def resolve(
     bodies ever overlap (beyond rounding). A robot's whole path stays within one step of
     where it was binned, so the 3 x 3 cells around its start hold every body it can touch.
     """
-    hit = np.empty(1, np.int64)
     bodies = bp.radius > 0.0
     for i in range(x.shape[0]):
         vx = move_x[i]
@@ -710,8 +723,7 @@ def resolve(
             continue
         px = x[i]
         py = y[i]
-        t = _sweep(bp, x, y, i, px, py, vx, vy, -1, start, items, geo, hit)
-        j = hit[0]
+        t, j = _sweep(bp, x, y, i, px, py, vx, vy, -1, start, items, geo)
         if j < 0:
             if arrive[i]:
                 x[i] = target_x[i]
@@ -734,7 +746,7 @@ def resolve(
             dot = rx * nx_ + ry * ny_
             rx -= dot * nx_
             ry -= dot * ny_
-            t2 = _sweep(bp, x, y, i, qx, qy, rx, ry, j, start, items, geo, hit)
+            t2, _ = _sweep(bp, x, y, i, qx, qy, rx, ry, j, start, items, geo)
             qx += t2 * rx
             qy += t2 * ry
         x[i] = qx
@@ -811,7 +823,8 @@ def detect(
 class Extra(NamedTuple):
     """The body model's arrays of one run, beside the kernel's State."""
 
-    heading: np.ndarray  # float64[robots], radians
+    head_x: np.ndarray  # float64[robots]: the heading, a unit vector (angle: arctan2(y, x))
+    head_y: np.ndarray
     move_x: np.ndarray  # float64[robots], scratch: this step's planned displacement
     move_y: np.ndarray
     arrive: np.ndarray  # bool[robots], scratch: the displacement ends on the target
@@ -830,7 +843,8 @@ def initial(p: Params, bp: BodyParams, key: uint64) -> tuple:
     heading = np.empty(n)
     initial_heading(heading, key)
     e = Extra(
-        heading,
+        np.cos(heading),
+        np.sin(heading),
         np.zeros(n),
         np.zeros(n),
         np.zeros(n, np.bool_),
@@ -841,100 +855,79 @@ def initial(p: Params, bp: BodyParams, key: uint64) -> tuple:
     return s, e
 
 
+# The stages of a step, on arrays. A run (simulate_run) takes the arrays out of its State and
+# Extra once and calls these every step: handing the tuples themselves to a compiled function
+# takes and drops a reference to each of their arrays per call (engine/kernel.py's docstring),
+# which was most of a 60-robot step. Inlined, so they pay nothing either.
+
+
+@njit(inline="always", cache=True)
+def _before_move(
+    p, bp, key, t, x, y, behaviour, target_x, target_y, inviting, invite_reps, graze_start,
+    graze_items, invite_start, invite_items, heard, head_x, head_y, move_x, move_y, arrive,
+    body_start, body_items, geo,
+):  # fmt: skip
+    if heard:
+        kernel.bin_inviters(
+            p, x, y, inviting, invite_reps, graze_start, graze_items, invite_start, invite_items
+        )
+    if bp.grid_on:
+        bin_bodies(bp, x, y, body_start, body_items, geo)
+    plan(
+        p, bp, x, y, behaviour, target_x, target_y, head_x, head_y, move_x, move_y, arrive,
+        heard, invite_start, invite_items, body_start, body_items, geo, key, t,
+    )  # fmt: skip
+
+
+@njit(inline="always", cache=True)
+def _after_move(
+    p, bp, key, t, x, y, behaviour, patch, target_x, target_y, prey_x, prey_y, prey_left,
+    patch_cell_start, patch_cell_items, load, grazed, demand, tally, graze_start, graze_items,
+    hunger, loneliness, inviting, near_start, near_items,
+):  # fmt: skip
+    detect(
+        p, bp, x, y, behaviour, patch, target_x, target_y, prey_x, prey_y, prey_left,
+        patch_cell_start, patch_cell_items, key, t,
+    )  # fmt: skip
+    kernel.graze(
+        p, key, t, behaviour, load, grazed, patch, prey_left, demand, tally, graze_start,
+        graze_items,
+    )  # fmt: skip
+    kernel.emotions_and_invites(
+        p, 0, p.robots, behaviour, grazed, hunger, loneliness, inviting, x, y, patch,
+        near_start, near_items, graze_start, graze_items,
+    )  # fmt: skip
+    kernel.tally_invites(p, inviting, tally, graze_start, graze_items)
+
+
 @njit(cache=True)
 def before_move(p: Params, bp: BodyParams, s: kernel.State, e: Extra, key: uint64, t: int) -> bool:
     """Bin the inviters and the bodies, then plan every searching robot's move (stage 1a)."""
     heard = s.tally[T_INVITERS] > 0
-    if heard:
-        kernel.bin_inviters(
-            p,
-            s.x,
-            s.y,
-            s.inviting,
-            s.invite_reps,
-            s.graze_start,
-            s.graze_items,
-            s.invite_start,
-            s.invite_items,
-        )
-    if bp.grid_on:
-        bin_bodies(bp, s.x, s.y, e.body_start, e.body_items, e.geo)
-    plan(
-        p,
-        bp,
-        s.x,
-        s.y,
-        s.behaviour,
-        s.target_x,
-        s.target_y,
-        e.heading,
-        e.move_x,
-        e.move_y,
-        e.arrive,
-        heard,
-        s.invite_start,
-        s.invite_items,
-        e.body_start,
-        e.body_items,
-        e.geo,
-        key,
-        t,
-    )
+    _before_move(
+        p, bp, key, t, s.x, s.y, s.behaviour, s.target_x, s.target_y, s.inviting,
+        s.invite_reps, s.graze_start, s.graze_items, s.invite_start, s.invite_items, heard,
+        e.head_x, e.head_y, e.move_x, e.move_y, e.arrive, e.body_start, e.body_items, e.geo,
+    )  # fmt: skip
     return heard
 
 
 @njit(cache=True)
 def after_move(p: Params, bp: BodyParams, s: kernel.State, key: uint64, t: int) -> None:
     """Stages 2 to 5: detect (with its probability), then the kernel's graze, emotions, invites."""
-    detect(
-        p,
-        bp,
-        s.x,
-        s.y,
-        s.behaviour,
-        s.patch,
-        s.target_x,
-        s.target_y,
-        s.prey_x,
-        s.prey_y,
-        s.prey_left,
-        s.patch_cell_start,
-        s.patch_cell_items,
-        key,
-        t,
-    )
-    kernel.graze(
-        p,
-        key,
-        t,
-        s.behaviour,
-        s.load,
-        s.grazed,
-        s.patch,
-        s.prey_left,
-        s.demand,
-        s.tally,
-        s.graze_start,
-        s.graze_items,
-    )
-    kernel.emotions_and_invites(
-        p,
-        0,
-        p.robots,
-        s.behaviour,
-        s.grazed,
-        s.hunger,
-        s.loneliness,
-        s.inviting,
-        s.x,
-        s.y,
-        s.patch,
-        s.near_start,
-        s.near_items,
-        s.graze_start,
-        s.graze_items,
-    )
-    kernel.tally_invites(p, s.inviting, s.tally, s.graze_start, s.graze_items)
+    _after_move(
+        p, bp, key, t, s.x, s.y, s.behaviour, s.patch, s.target_x, s.target_y, s.prey_x,
+        s.prey_y, s.prey_left, s.patch_cell_start, s.patch_cell_items, s.load, s.grazed,
+        s.demand, s.tally, s.graze_start, s.graze_items, s.hunger, s.loneliness, s.inviting,
+        s.near_start, s.near_items,
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def heading_angles(e: Extra, out: np.ndarray) -> None:
+    """The robots' headings as angles in [-pi, pi] (for records)."""
+    for i in range(out.shape[0]):
+        out[i] = np.arctan2(e.head_y[i], e.head_x[i])
 
 
 @njit(cache=True)
@@ -968,29 +961,36 @@ def simulate_run(
         kernel._snapshot(s, rec, 0)
         rec[8][0] = s.prey_x
         rec[9][0] = s.prey_y
-        rec_heading[0] = e.heading
+        heading_angles(e, rec_heading[0])
+    # Every array taken out once (see _before_move).
+    x, y, behaviour, patch, tally = s.x, s.y, s.behaviour, s.patch, s.tally
+    target_x, target_y, inviting, invite_reps = s.target_x, s.target_y, s.inviting, s.invite_reps
+    graze_start, graze_items, invite_start = s.graze_start, s.graze_items, s.invite_start
+    invite_items, prey_x, prey_y, prey_left = s.invite_items, s.prey_x, s.prey_y, s.prey_left
+    patch_cell_start, patch_cell_items = s.patch_cell_start, s.patch_cell_items
+    load, grazed, demand, hunger, loneliness = s.load, s.grazed, s.demand, s.hunger, s.loneliness
+    near_start, near_items = s.near_start, s.near_items
+    head_x, head_y, move_x, move_y, arrive = e.head_x, e.head_y, e.move_x, e.move_y, e.arrive
+    body_start, body_items, geo = e.body_start, e.body_items, e.geo
     for t in range(p.steps):
-        before_move(p, bp, s, e, key, t)
-        resolve(
-            bp,
-            s.x,
-            s.y,
-            s.target_x,
-            s.target_y,
-            e.move_x,
-            e.move_y,
-            e.arrive,
-            e.body_start,
-            e.body_items,
-            e.geo,
-        )
-        after_move(p, bp, s, key, t)
-        curve[t] = s.tally[T_REMOVED]
-        if steps_to_half < 0 and s.tally[T_REMOVED] >= half:
+        heard = tally[T_INVITERS] > 0
+        _before_move(
+            p, bp, key, t, x, y, behaviour, target_x, target_y, inviting, invite_reps,
+            graze_start, graze_items, invite_start, invite_items, heard, head_x, head_y,
+            move_x, move_y, arrive, body_start, body_items, geo,
+        )  # fmt: skip
+        resolve(bp, x, y, target_x, target_y, move_x, move_y, arrive, body_start, body_items, geo)
+        _after_move(
+            p, bp, key, t, x, y, behaviour, patch, target_x, target_y, prey_x, prey_y,
+            prey_left, patch_cell_start, patch_cell_items, load, grazed, demand, tally,
+            graze_start, graze_items, hunger, loneliness, inviting, near_start, near_items,
+        )  # fmt: skip
+        curve[t] = tally[T_REMOVED]
+        if steps_to_half < 0 and tally[T_REMOVED] >= half:
             steps_to_half = t + 1.0
         if record:
             kernel._snapshot(s, rec, t + 1)
-            rec_heading[t + 1] = e.heading
+            heading_angles(e, rec_heading[t + 1])
     return tallies(s, steps_to_half)
 
 

@@ -90,7 +90,7 @@ def simulate_run(
         _snapshot(s, rec, 0)
         rec[8][0] = s.prey_x
         rec[9][0] = s.prey_y
-        rec_heading[0] = e.heading
+        bodies.heading_angles(e, rec_heading[0])
     x, y, behaviour = s.x, s.y, s.behaviour
     dt = 1.0 / SUBSTEPS
     before, after = _compiled(p, bp, s, e, key)
@@ -119,5 +119,5 @@ def simulate_run(
             steps_to_half = t + 1.0
         if record:
             _snapshot(s, rec, t + 1)
-            rec_heading[t + 1] = e.heading
+            bodies.heading_angles(e, rec_heading[t + 1])
     return bodies.tallies(s, steps_to_half)
