@@ -278,7 +278,7 @@ def test_runs_do_not_depend_on_the_body_grid():
     config = load_scenario("bodies-a", {"steps": 300})
     p, bp = bodies.make_body_params(config, make_params(config, BUILTIN["hl"]))
     out = []
-    for cells in (bp.cells, 4, 64):
+    for cells in (bp.cells, 4, 1024):
         curves = np.zeros((4, 300))
         out.append(bodies.simulate_runs(p, bp._replace(cells=cells), 3, np.arange(4), curves))
     assert np.array_equal(out[0], out[1]) and np.array_equal(out[0], out[2])

@@ -101,7 +101,8 @@ NOISE_CUT = 4.0
 MAX_SCATTER_ATTEMPTS = 10_000
 #: Scattered bodies may cover at most this share of the scatter disc (rejection sampling).
 MAX_SCATTER_COVER = 0.35
-#: The body grid has at most max(4096, 4 robots) cells, and never more than this.
+#: The body grid hashes its cells into a power of two of buckets, at least 2 per robot (at
+#: least 16), and never more than this.
 MAX_BODY_CELLS = 1 << 22
 _TO_UNIT = 1.0 / 9007199254740992.0
 
@@ -125,7 +126,7 @@ class BodyParams(NamedTuple):
     offset_y: np.ndarray
     grid_on: bool  # bodies or avoidance: the robots are binned every step
     reach: float  # the body grid's cell edge is at least this
-    cells: int  # at most this many cells in the body grid
+    cells: int  # buckets of the body grid's hash table (a power of two)
 
 
 # --------------------------------------------------------------------------- set-up (Python)
@@ -255,7 +256,7 @@ def make_body_params(config: Config, p: Params) -> tuple[Params, BodyParams]:
         offset_y=oy,
         grid_on=r > 0 or avoid > 0,
         reach=reach * (1.0 + 1e-9) + 1e-12,
-        cells=min(MAX_BODY_CELLS, max(4096, 4 * p.robots)),
+        cells=min(MAX_BODY_CELLS, 1 << max(4, (2 * p.robots - 1).bit_length())),
     )
     return p, bp
 
@@ -327,7 +328,13 @@ def initial_heading(heading: np.ndarray, key: uint64) -> None:
 # --------------------------------------------------------------------------- body grid
 
 
-@njit(cache=True)
+@njit(inline="always", cache=True)
+def _bucket(gx: int, gy: int, mask: int) -> int:
+    """The hash table's bucket of grid cell (gx, gy): cells of any sign, no bounding box."""
+    return ((gx * 73856093) ^ (gy * 19349663)) & mask
+
+
+@njit(cache=True, error_model="numpy")
 def bin_bodies(
     bp: BodyParams,
     x: np.ndarray,
@@ -336,42 +343,28 @@ def bin_bodies(
     items: np.ndarray,
     geo: np.ndarray,
 ) -> None:
-    """Every robot into a grid over the robots' bounding box, cells at least bp.reach wide.
+    """Every robot into a hashed grid: cells bp.reach wide, hashed into bp.cells buckets.
 
-    Robots may leave the field, so the grid covers where they are, not the field. geo gets
-    (x0, y0, scale_x, scale_y, nx, ny).
+    Robots may leave the field, so the grid is unbounded; a bucket may hold the robots of
+    several cells (a query then meets a few far ones and the geometry drops them), and the
+    cost of a step is O(robots) whatever their spread. geo gets (1 / cell edge, mask).
     """
     n = x.shape[0]
-    x0 = x.min()
-    y0 = y.min()
-    wx = x.max() - x0
-    wy = y.max() - y0
-    nx = max(1, min(2048, int(math.floor(wx / bp.reach))))
-    ny = max(1, min(2048, int(math.floor(wy / bp.reach))))
-    if nx * ny > bp.cells:  # at most bp.cells cells: shrink both axes alike
-        f = np.sqrt(bp.cells / (nx * ny))
-        nx = max(1, int(nx * f))
-        ny = max(1, int(ny * f))
-    sx = nx / wx if wx > 0 else 0.0
-    sy = ny / wy if wy > 0 else 0.0
-    geo[0] = x0
-    geo[1] = y0
-    geo[2] = sx
-    geo[3] = sy
-    geo[4] = nx
-    geo[5] = ny
-    cells = nx * ny
-    start[: cells + 1] = 0
+    inv = 1.0 / bp.reach
+    mask = bp.cells - 1
+    geo[0] = inv
+    geo[1] = mask
+    start[: bp.cells + 1] = 0
     for i in range(n):
-        c = cell_of(y[i] - y0, sy, ny) * nx + cell_of(x[i] - x0, sx, nx)
+        c = _bucket(int(np.floor(x[i] * inv)), int(np.floor(y[i] * inv)), mask)
         start[c + 1] += 1
-    for c in range(cells):
+    for c in range(bp.cells):
         start[c + 1] += start[c]
     for i in range(n):
-        c = cell_of(y[i] - y0, sy, ny) * nx + cell_of(x[i] - x0, sx, nx)
+        c = _bucket(int(np.floor(x[i] * inv)), int(np.floor(y[i] * inv)), mask)
         items[start[c]] = i
         start[c] += 1
-    for c in range(cells, 0, -1):
+    for c in range(bp.cells, 0, -1):
         start[c] = start[c - 1]
     start[0] = 0
 
@@ -473,18 +466,17 @@ def _avoid_side(
 ) -> float:
     """Which way to turn away from the nearest body sensed ahead within the avoidance range:
     -1 (clockwise: the body is on the left), +1 (anticlockwise), 0 (nothing sensed)."""
-    x0, y0, sx, sy = geo[0], geo[1], geo[2], geo[3]
-    nx = int(geo[4])
-    ny = int(geo[5])
-    cx = cell_of(x[i] - x0, sx, nx)
-    cy = cell_of(y[i] - y0, sy, ny)
+    inv = geo[0]
+    mask = int(geo[1])
+    cx = int(np.floor(x[i] * inv))
+    cy = int(np.floor(y[i] * inv))
     reach = 2.0 * bp.radius + bp.avoidance_range
     best_d2 = reach * reach
     best = -1
     side = 0.0
-    for gy in range(max(0, cy - 1), min(ny, cy + 2)):
-        for gx in range(max(0, cx - 1), min(nx, cx + 2)):
-            c = gy * nx + gx
+    for gy in range(cy - 1, cy + 2):
+        for gx in range(cx - 1, cx + 2):
+            c = _bucket(gx, gy, mask)
             for q in range(start[c], start[c + 1]):
                 j = items[q]
                 if j == i:
@@ -647,20 +639,19 @@ def _sweep(
 ) -> tuple:
     """(t, j): the share t in [0, 1] of the displacement (vx, vy) from (px, py) before the
     first contact, and the body j touched (-1 if none). Bodies moving apart never block."""
-    x0, y0, sx, sy = geo[0], geo[1], geo[2], geo[3]
-    nx = int(geo[4])
-    ny = int(geo[5])
-    cx = cell_of(x[i] - x0, sx, nx)  # binned where it started this step
-    cy = cell_of(y[i] - y0, sy, ny)
+    inv = geo[0]
+    mask = int(geo[1])
+    cx = int(np.floor(x[i] * inv))  # binned where it started this step
+    cy = int(np.floor(y[i] * inv))
     a = vx * vx + vy * vy
     d2c = bp.contact * bp.contact
     best = 1.0
     hit = -1
     if a == 0.0:
         return 1.0, -1
-    for gy in range(max(0, cy - 1), min(ny, cy + 2)):
-        for gx in range(max(0, cx - 1), min(nx, cx + 2)):
-            c = gy * nx + gx
+    for gy in range(cy - 1, cy + 2):
+        for gx in range(cx - 1, cx + 2):
+            c = _bucket(gx, gy, mask)
             for q in range(start[c], start[c + 1]):
                 j = items[q]
                 if j in (i, skip):
@@ -828,9 +819,9 @@ class Extra(NamedTuple):
     move_x: np.ndarray  # float64[robots], scratch: this step's planned displacement
     move_y: np.ndarray
     arrive: np.ndarray  # bool[robots], scratch: the displacement ends on the target
-    body_start: np.ndarray  # int32[cells**2 + 1], scratch: robots by cell
+    body_start: np.ndarray  # int32[cells + 1], scratch: robots by bucket
     body_items: np.ndarray  # int32[robots]
-    geo: np.ndarray  # float64[6], scratch: the body grid's box and cells
+    geo: np.ndarray  # float64[6], scratch: the body grid's 1 / cell edge and bucket mask
 
 
 @njit(cache=True)
