@@ -58,3 +58,46 @@ def test_chipmunk_and_kernel_agree_in_distribution_with_a_control_that_fails():
         f"chipmunk vs deaf kernel (control): KS D = {control.statistic:.3f}, p = {control.pvalue:.2g}"
     )
     assert control.pvalue < 0.01
+
+
+def _two_robots():
+    """Robot 0 drives a full step (0.5) straight at robot 1, which plans no move (a recruit
+    turning on the spot): centres 0.75 apart, radius 0.35 (contact at 0.7)."""
+    from emoswarm.engine import bodies, make_params
+
+    config = load_scenario("bodies-a", {"robots.count": 2, "release.points": [[0, 0]]})
+    p, bp = bodies.make_body_params(config, make_params(config, BUILTIN["hl"]))
+    x, y = np.array([0.0, 0.75]), np.array([0.0, 0.0])
+    move_x, move_y = np.array([0.5, 0.0]), np.array([0.0, 0.0])
+    return bodies, bp, x, y, move_x, move_y
+
+
+def test_the_kernel_never_pushes_a_searching_robot_and_chipmunk_does():
+    """The cause of the full-size rsii disagreement (benchmarks/RESULTS.md, section 6).
+
+    The kernel moves robots kinematically, in index order: a mover stops at contact and
+    nobody is pushed (MODEL.md, robots.radius). Chipmunk's searching robots are dynamic
+    bodies of mass 1: a robot that runs into a searching robot shoves it along (an
+    inelastic collision shares the momentum). At a crowded patch (rsii sends many recruits
+    at once) that shoving packs more robots onto the disc: on the same 100 runs of bodies-a
+    with rsii, 6.19 robots settle per large patch under chipmunk against 5.91 in the kernel.
+    Should chipmunk stop pushing (or the kernel start), this test says so.
+    """
+    from emoswarm.engine import chipmunk
+
+    bodies, bp, x, y, mx, my = _two_robots()
+    table = np.zeros(bp.cells + 1, np.int32)
+    items = np.zeros(2, np.int32)
+    geo = np.zeros(6)
+    bodies.bin_bodies(bp, x, y, table, items, geo)
+    kx, ky = x.copy(), y.copy()
+    bodies.resolve(
+        bp, kx, ky, kx.copy(), ky.copy(), mx, my, np.zeros(2, np.bool_), table, items, geo
+    )
+    assert kx[1] == 0.75 and ky[1] == 0.0  # not pushed
+    assert kx[0] == pytest.approx(0.05, abs=1e-6)  # stopped at contact
+    space, robots = chipmunk.make_space(bp, x, y)
+    cx, cy = x.copy(), y.copy()
+    chipmunk.move(space, robots, np.zeros(2, np.int8), mx, my, cx, cy)
+    assert cx[1] > 0.75 + 0.1  # shoved by about half the rest of the step
+    assert cx[1] - cx[0] >= 2 * bp.radius * (1 - CHIPMUNK_TOLERANCE)

@@ -52,6 +52,61 @@ def _compiled(p: Params, bp: bodies.BodyParams, s: object, e: object, key: objec
     return bodies.before_move.compile(sig_b), bodies.after_move.compile(sig_a)
 
 
+def make_space(bp: bodies.BodyParams, x: np.ndarray, y: np.ndarray) -> tuple:
+    """A pymunk space with one disc per robot at (x, y): mass 1, no friction, no bounce."""
+    pymunk = _pymunk()
+    space = pymunk.Space()
+    space.gravity = (0.0, 0.0)
+    space.damping = 1.0
+    space.iterations = ITERATIONS
+    space.collision_slop = SLOP * bp.radius
+    robots = []
+    for i in range(x.shape[0]):
+        body = pymunk.Body(body_type=pymunk.Body.DYNAMIC)
+        body.position = (float(x[i]), float(y[i]))
+        shape = pymunk.Circle(body, bp.radius)
+        shape.mass = 1.0
+        shape.friction = 0.0
+        shape.elasticity = 0.0
+        space.add(body, shape)
+        robots.append(body)
+    return space, robots
+
+
+def move(
+    space: object,
+    robots: list,
+    behaviour: np.ndarray,
+    move_x: np.ndarray,
+    move_y: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+) -> None:
+    """One model step of pymunk: searching robots driven at their planned displacement per
+    step, grazing and shut-down ones kinematic at rest; x, y get where the searchers end."""
+    import pymunk
+
+    dynamic, kinematic = pymunk.Body.DYNAMIC, pymunk.Body.KINEMATIC
+    movers = []
+    for i, body in enumerate(robots):
+        if behaviour[i] == GRAZING or behaviour[i] == SHUT_DOWN:
+            if body.body_type != kinematic:
+                body.body_type = kinematic
+                body.velocity = (0.0, 0.0)
+            continue
+        if body.body_type != dynamic:
+            body.body_type = dynamic
+        body.velocity = (float(move_x[i]), float(move_y[i]))
+        movers.append(i)
+    dt = 1.0 / SUBSTEPS
+    for _ in range(SUBSTEPS):
+        space.step(dt)
+    for i in movers:
+        body = robots[i]
+        x[i], y[i] = body.position
+        body.velocity = (0.0, 0.0)
+
+
 def simulate_run(
     p: Params,
     bp: bodies.BodyParams,
@@ -63,27 +118,12 @@ def simulate_run(
     rec_heading: np.ndarray | None = None,
 ) -> np.ndarray:
     """One run with pymunk moving the robots; the same tallies as bodies.simulate_run."""
-    pymunk = _pymunk()
+    _pymunk()
     if bp.radius <= 0.0:
         raise ConfigError("key 'physics.engine' = 'chipmunk' needs robots.radius > 0 (bodies)")
     key = np.uint64(run_key(seed, run))  # a Python int from outside Numba: keep it uint64
     s, e = bodies.initial(p, bp, key)
-    space = pymunk.Space()
-    space.gravity = (0.0, 0.0)
-    space.damping = 1.0
-    space.iterations = ITERATIONS
-    space.collision_slop = SLOP * bp.radius
-    dynamic, kinematic = pymunk.Body.DYNAMIC, pymunk.Body.KINEMATIC
-    robots = []
-    for i in range(p.robots):
-        body = pymunk.Body(body_type=dynamic)
-        body.position = (float(s.x[i]), float(s.y[i]))
-        shape = pymunk.Circle(body, bp.radius)
-        shape.mass = 1.0
-        shape.friction = 0.0
-        shape.elasticity = 0.0
-        space.add(body, shape)
-        robots.append(body)
+    space, robots = make_space(bp, s.x, s.y)
     half = 0.5 * p.patch_content.sum()
     steps_to_half = -1.0
     if record:
@@ -92,27 +132,10 @@ def simulate_run(
         rec[9][0] = s.prey_y
         bodies.heading_angles(e, rec_heading[0])
     x, y, behaviour = s.x, s.y, s.behaviour
-    dt = 1.0 / SUBSTEPS
     before, after = _compiled(p, bp, s, e, key)
     for t in range(p.steps):
         before(p, bp, s, e, key, t)
-        movers = []
-        for i, body in enumerate(robots):
-            if behaviour[i] == GRAZING or behaviour[i] == SHUT_DOWN:
-                if body.body_type != kinematic:
-                    body.body_type = kinematic
-                    body.velocity = (0.0, 0.0)
-                continue
-            if body.body_type != dynamic:
-                body.body_type = dynamic
-            body.velocity = (float(e.move_x[i]), float(e.move_y[i]))
-            movers.append(i)
-        for _ in range(SUBSTEPS):
-            space.step(dt)
-        for i in movers:
-            body = robots[i]
-            x[i], y[i] = body.position
-            body.velocity = (0.0, 0.0)
+        move(space, robots, behaviour, e.move_x, e.move_y, x, y)
         after(p, bp, s, key, t)
         curve[t] = s.tally[T_REMOVED]
         if steps_to_half < 0 and s.tally[T_REMOVED] >= half:
