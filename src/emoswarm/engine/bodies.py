@@ -6,14 +6,15 @@ collision avoidance and robot dynamics are taken into account" as the next step.
 owns that model, as options of the same engine (MODEL.md, "Robots with bodies"):
 
 - ``robots.radius``: discs that never overlap by more than :data:`OVERLAP_TOLERANCE` of a
-  diameter. A searching robot sweeps its step against every body near it (cell lists) and
+  diameter. A searching robot sweeps its step against every body near it (a hashed grid) and
   stops at the first contact, then slides along that body with what is left of its step
-  (kinematic robots: they never push one another). Grazing and shut-down robots do not move:
-  they stay where they stopped, as obstacles. A patch holds only as many grazers as fit on it;
+  (kinematic robots: they never push one another; pymunk's do, engine/chipmunk.py). Grazing
+  and shut-down robots do not move: they stay where they stopped, as obstacles. A patch holds only as many grazers as fit on it;
   the others queue around it, bumping and sliding, until one of them reaches the disc.
-- ``robots.max_turn``: the heading changes by at most this much per step; random search is a
-  correlated walk (uniform turn in [-max_turn, max_turn]); directed search turns toward its
-  target by at most max_turn, turning on the spot while the target is further round than that.
+- ``robots.max_turn``: the heading (a unit vector, turned by rotation) changes by at most this
+  much per step; random search is a correlated walk (uniform turn in [-max_turn, max_turn]);
+  directed search turns toward its target by at most max_turn, turning on the spot while the
+  target is further round than that.
 - ``robots.avoidance_range``: a searching robot that senses a body ahead (within 90 degrees of
   its heading) with a gap below this turns away from it (by max_turn, at most 90 degrees)
   instead of its random turn. Recruits in their final approach (target within the range plus

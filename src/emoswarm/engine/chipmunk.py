@@ -6,10 +6,12 @@ only the move itself to a physics engine: each robot is a pymunk disc of mass 1 
 friction and no bounce; a searching robot is a dynamic body driven at its planned
 displacement per step, a grazing or shut-down robot a kinematic body at rest (an obstacle
 nothing can push). A step is :data:`SUBSTEPS` pymunk steps; contacts are Chipmunk's own
-(impulses, not the kernel's sweep-and-slide), so searching robots may push one another.
+(impulses, not the kernel's sweep-and-slide), so searching robots push one another: the one
+rule where the engines differ (the kernel's robots never push). Where recruits crowd a patch
+(rsii at full length) the shoving packs more robots onto it (MODEL.md, "Robots with bodies").
 
 It is slow (Python drives pymunk robot by robot) and there for checking: on runs with bodies
-on, the two engines agree in distribution (tests/test_bodies_chipmunk.py).
+on, the two engines agree in distribution (tests/test_bodies_chipmunk.py) where no crowd forms.
 """
 
 from __future__ import annotations
