@@ -72,16 +72,16 @@ def _two_robots():
     return bodies, bp, x, y, move_x, move_y
 
 
-def test_the_kernel_never_pushes_a_searching_robot_and_chipmunk_does():
+def test_neither_engine_pushes_a_searching_robot():
     """The cause of the full-size rsii disagreement (benchmarks/RESULTS.md, section 6).
 
-    The kernel moves robots kinematically, in index order: a mover stops at contact and
-    nobody is pushed (MODEL.md, robots.radius). Chipmunk's searching robots are dynamic
-    bodies of mass 1: a robot that runs into a searching robot shoves it along (an
-    inelastic collision shares the momentum). At a crowded patch (rsii sends many recruits
-    at once) that shoving packs more robots onto the disc: on the same 100 runs of bodies-a
-    with rsii, 6.19 robots settle per large patch under chipmunk against 5.91 in the kernel.
-    Should chipmunk stop pushing (or the kernel start), this test says so.
+    The model's rule (MODEL.md, robots.radius): robots move one at a time in index order and
+    never push. Chipmunk used to drive every searching robot at once as a dynamic body, so a
+    robot that ran into a searching robot shoved it along (an inelastic collision shares the
+    momentum: here by 0.22); where rsii's recruits crowd a patch, the shoving packed more
+    robots onto it (on the same 100 runs of bodies-a with rsii, 6.19 settled per large patch
+    against the kernel's 5.91, and 1.7 % more prey removed). Now it moves them in rounds
+    (chipmunk.rounds): each mover against the others held still, as the kernel does.
     """
     from emoswarm.engine import chipmunk
 
@@ -91,13 +91,26 @@ def test_the_kernel_never_pushes_a_searching_robot_and_chipmunk_does():
     geo = np.zeros(6)
     bodies.bin_bodies(bp, x, y, table, items, geo)
     kx, ky = x.copy(), y.copy()
-    bodies.resolve(
-        bp, kx, ky, kx.copy(), ky.copy(), mx, my, np.zeros(2, np.bool_), table, items, geo
-    )
+    arrive = np.zeros(2, np.bool_)
+    bodies.resolve(bp, kx, ky, kx.copy(), ky.copy(), mx, my, arrive, table, items, geo)
     assert kx[1] == 0.75 and ky[1] == 0.0  # not pushed
     assert kx[0] == pytest.approx(0.05, abs=1e-6)  # stopped at contact
     space, robots = chipmunk.make_space(bp, x, y)
     cx, cy = x.copy(), y.copy()
-    chipmunk.move(space, robots, np.zeros(2, np.int8), mx, my, cx, cy)
-    assert cx[1] > 0.75 + 0.1  # shoved by about half the rest of the step
-    assert cx[1] - cx[0] >= 2 * bp.radius * (1 - CHIPMUNK_TOLERANCE)
+    chipmunk.move(space, robots, np.zeros(2, np.int8), mx, my, cx, cy, bp.contact)
+    assert cx[1] == 0.75 and cy[1] == 0.0  # not pushed
+    assert cx[0] == pytest.approx(0.05, abs=2 * bp.radius * chipmunk.SLOP)
+
+
+def test_rounds_keep_index_order_between_robots_that_can_touch():
+    from emoswarm.engine import chipmunk
+
+    # Steps of 0.5 and a contact at 0.7: movers closer than 1.7 can touch. 0 and 2 are far
+    # apart (one round); 1 can touch 0 (after it); 3 can touch 0 and 1 (after both).
+    x = np.array([0.0, 1.0, 5.0, 1.5, 9.0])
+    y = np.zeros(5)
+    mx = np.array([0.5, 0.5, 0.5, 0.5, 0.0])  # robot 4 plans no move
+    b = np.zeros(5, np.int8)
+    assert chipmunk.rounds(x, y, mx, np.zeros(5), b, 0.7).tolist() == [0, 1, 0, 2, -1]
+    b[1] = 2  # grazing: an obstacle, not a mover
+    assert chipmunk.rounds(x, y, mx, np.zeros(5), b, 0.7).tolist() == [0, -1, 0, 1, -1]

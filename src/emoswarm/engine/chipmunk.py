@@ -3,20 +3,23 @@
 ``physics.engine = "chipmunk"`` keeps every stage of the model (listening, heading choice,
 avoidance, detection, grazing, emotions, invites: engine/bodies.py and the kernel) and hands
 only the move itself to a physics engine: each robot is a pymunk disc of mass 1 with no
-friction and no bounce; a searching robot is a dynamic body driven at its planned
-displacement per step, a grazing or shut-down robot a kinematic body at rest (an obstacle
-nothing can push). A step is :data:`SUBSTEPS` pymunk steps; contacts are Chipmunk's own
-(impulses, not the kernel's sweep-and-slide), so searching robots push one another: the one
-rule where the engines differ (the kernel's robots never push). Where recruits crowd a patch
-(rsii at full length) the shoving packs more robots onto it (MODEL.md, "Robots with bodies").
+friction and no bounce. The model's rule is that robots move one at a time in index order,
+each against the others where they are now, and never push (MODEL.md, robots.radius), so a
+step goes in rounds (:func:`rounds`): the movers of a round, which cannot touch one another,
+are dynamic bodies driven at their planned displacement per step, every other robot is a
+kinematic body at rest (an obstacle nothing can push), and Chipmunk resolves the contacts
+(impulses over :data:`SUBSTEPS` sub-steps, not the kernel's sweep-and-slide).
 
-It is slow (Python drives pymunk robot by robot) and there for checking: on runs with bodies
-on, the two engines agree in distribution (tests/test_bodies_chipmunk.py) where no crowd forms.
+It is slow (Python drives pymunk round by round) and there for checking: on runs with bodies
+on, the two engines agree in distribution (tests/test_bodies_chipmunk.py; benchmarks/bodies.py
+at full size). It used to move every searcher at once: robots then shoved one another, which
+packed crowded patches tighter (MODEL.md, the note after "Robots with bodies").
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from emoswarm.config import ConfigError
 from emoswarm.engine import bodies
@@ -55,7 +58,10 @@ def _compiled(p: Params, bp: bodies.BodyParams, s: object, e: object, key: objec
 
 
 def make_space(bp: bodies.BodyParams, x: np.ndarray, y: np.ndarray) -> tuple:
-    """A pymunk space with one disc per robot at (x, y): mass 1, no friction, no bounce."""
+    """A pymunk space with one frictionless disc of mass 1 per robot at (x, y), no bounce.
+
+    Every body is kinematic at rest (an obstacle nothing can push) except while it moves.
+    """
     pymunk = _pymunk()
     space = pymunk.Space()
     space.gravity = (0.0, 0.0)
@@ -64,7 +70,7 @@ def make_space(bp: bodies.BodyParams, x: np.ndarray, y: np.ndarray) -> tuple:
     space.collision_slop = SLOP * bp.radius
     robots = []
     for i in range(x.shape[0]):
-        body = pymunk.Body(body_type=pymunk.Body.DYNAMIC)
+        body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
         body.position = (float(x[i]), float(y[i]))
         shape = pymunk.Circle(body, bp.radius)
         shape.mass = 1.0
@@ -75,6 +81,41 @@ def make_space(bp: bodies.BodyParams, x: np.ndarray, y: np.ndarray) -> tuple:
     return space, robots
 
 
+@njit(cache=True)
+def rounds(
+    x: np.ndarray,
+    y: np.ndarray,
+    move_x: np.ndarray,
+    move_y: np.ndarray,
+    behaviour: np.ndarray,
+    contact: float,
+) -> np.ndarray:
+    """Which round each robot moves in (-1: it does not move this step).
+
+    The kernel's rule is that robots move one at a time in index order, each against the
+    others where they are now, so nobody is pushed. Two movers that cannot touch (centres
+    further apart than a contact plus both their steps) may move at once; so a mover goes in
+    the round after the last lower-indexed mover it could touch.
+    """
+    n = x.shape[0]
+    out = np.full(n, -1, np.int64)
+    for i in range(n):
+        b = behaviour[i]
+        if b in (GRAZING, SHUT_DOWN) or (move_x[i] == 0.0 and move_y[i] == 0.0):
+            continue
+        si = np.sqrt(move_x[i] ** 2 + move_y[i] ** 2)
+        r = 0
+        for j in range(i):
+            if out[j] < r:
+                continue  # not moving, or it would not put i in a later round
+            sj = np.sqrt(move_x[j] ** 2 + move_y[j] ** 2)
+            reach = contact + si + sj
+            if (x[i] - x[j]) ** 2 + (y[i] - y[j]) ** 2 < reach * reach:
+                r = out[j] + 1
+        out[i] = r
+    return out
+
+
 def move(
     space: object,
     robots: list,
@@ -83,30 +124,29 @@ def move(
     move_y: np.ndarray,
     x: np.ndarray,
     y: np.ndarray,
+    contact: float,
 ) -> None:
-    """One model step of pymunk: searching robots driven at their planned displacement per
-    step, grazing and shut-down ones kinematic at rest; x, y get where the searchers end."""
+    """One model step of pymunk, in rounds (:func:`rounds`): the movers of a round are dynamic,
+    driven at their planned displacement per step, every other robot kinematic at rest, and
+    Chipmunk resolves the contacts; x, y get where the movers end."""
     import pymunk
 
     dynamic, kinematic = pymunk.Body.DYNAMIC, pymunk.Body.KINEMATIC
-    movers = []
-    for i, body in enumerate(robots):
-        if behaviour[i] == GRAZING or behaviour[i] == SHUT_DOWN:
-            if body.body_type != kinematic:
-                body.body_type = kinematic
-                body.velocity = (0.0, 0.0)
-            continue
-        if body.body_type != dynamic:
-            body.body_type = dynamic
-        body.velocity = (float(move_x[i]), float(move_y[i]))
-        movers.append(i)
+    which = rounds(x, y, move_x, move_y, behaviour, contact)
     dt = 1.0 / SUBSTEPS
-    for _ in range(SUBSTEPS):
-        space.step(dt)
-    for i in movers:
-        body = robots[i]
-        x[i], y[i] = body.position
-        body.velocity = (0.0, 0.0)
+    for r in range(int(which.max()) + 1):
+        movers = np.flatnonzero(which == r)
+        for i in movers:
+            body = robots[i]
+            body.body_type = dynamic
+            body.velocity = (float(move_x[i]), float(move_y[i]))
+        for _ in range(SUBSTEPS):
+            space.step(dt)
+        for i in movers:
+            body = robots[i]
+            x[i], y[i] = body.position
+            body.body_type = kinematic
+            body.velocity = (0.0, 0.0)
 
 
 def simulate_run(
@@ -137,7 +177,7 @@ def simulate_run(
     before, after = _compiled(p, bp, s, e, key)
     for t in range(p.steps):
         before(p, bp, s, e, key, t)
-        move(space, robots, behaviour, e.move_x, e.move_y, x, y)
+        move(space, robots, behaviour, e.move_x, e.move_y, x, y, bp.contact)
         after(p, bp, s, key, t)
         curve[t] = s.tally[T_REMOVED]
         if steps_to_half < 0 and s.tally[T_REMOVED] >= half:
