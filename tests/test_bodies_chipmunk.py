@@ -92,7 +92,8 @@ def test_neither_engine_pushes_a_searching_robot():
     bodies.bin_bodies(bp, x, y, table, items, geo)
     kx, ky = x.copy(), y.copy()
     arrive = np.zeros(2, np.bool_)
-    bodies.resolve(bp, kx, ky, kx.copy(), ky.copy(), mx, my, arrive, table, items, geo)
+    near = np.zeros(27, np.int32)
+    bodies.resolve(bp, kx, ky, kx.copy(), ky.copy(), mx, my, arrive, table, items, geo, near)
     assert kx[1] == 0.75 and ky[1] == 0.0  # not pushed
     assert kx[0] == pytest.approx(0.05, abs=1e-6)  # stopped at contact
     space, robots = chipmunk.make_space(bp, x, y)

@@ -633,36 +633,44 @@ def _sweep(
     py: float,
     vx: float,
     vy: float,
-    skip: int,
     start: np.ndarray,
     items: np.ndarray,
     geo: np.ndarray,
+    near: np.ndarray,
 ) -> tuple:
-    """(t, j): the share t in [0, 1] of the displacement (vx, vy) from (px, py) before the
-    first contact, and the body j touched (-1 if none). Bodies moving apart never block."""
+    """(t, j, k): the share t in [0, 1] of the displacement (vx, vy) from (px, py) before the
+    first contact, the body j touched (-1 if none), and near[:k] the bodies within a contact
+    plus the step's length of (px, py): all a slide from the contact can meet. Bodies moving
+    apart never block."""
     inv = geo[0]
     mask = int(geo[1])
     cx = int(np.floor(x[i] * inv))  # binned where it started this step
     cy = int(np.floor(y[i] * inv))
     a = vx * vx + vy * vy
     d2c = bp.contact * bp.contact
+    keep = bp.contact * (1.0 + 1e-9) + np.sqrt(a) * (1.0 + 1e-9)
+    keep2 = keep * keep
     best = 1.0
     hit = -1
-    if a == 0.0:
-        return 1.0, -1
+    k = 0
     for gy in range(cy - 1, cy + 2):
         for gx in range(cx - 1, cx + 2):
             c = _bucket(gx, gy, mask)
             for q in range(start[c], start[c + 1]):
                 j = items[q]
-                if j in (i, skip):
+                if j == i:
                     continue
                 ex = px - x[j]
                 ey = py - y[j]
+                e2 = ex * ex + ey * ey
+                if e2 > keep2:
+                    continue  # out of reach of this step and any slide after it
+                near[k] = j
+                k += 1
                 bb = vx * ex + vy * ey
                 if bb >= 0.0:
                     continue  # not approaching
-                cc = ex * ex + ey * ey - d2c
+                cc = e2 - d2c
                 if cc <= 0.0:
                     t = 0.0
                 else:
@@ -676,7 +684,48 @@ def _sweep(
                 if t < best or (t == best and (hit < 0 or j < hit)):
                     best = t
                     hit = j
-    return best, hit
+    return best, hit, k
+
+
+@njit(inline="always", cache=True)
+def _slide(
+    bp: BodyParams,
+    x: np.ndarray,
+    y: np.ndarray,
+    px: float,
+    py: float,
+    vx: float,
+    vy: float,
+    skip: int,
+    near: np.ndarray,
+    k: int,
+) -> float:
+    """The share t in [0, 1] of the slide (vx, vy) from (px, py) before the first contact with
+    a body of near[:k] other than skip (the one it slides along)."""
+    a = vx * vx + vy * vy
+    d2c = bp.contact * bp.contact
+    best = 1.0
+    if a == 0.0:
+        return 1.0
+    for q in range(k):
+        j = near[q]
+        if j == skip:
+            continue
+        ex = px - x[j]
+        ey = py - y[j]
+        bb = vx * ex + vy * ey
+        if bb >= 0.0:
+            continue
+        cc = ex * ex + ey * ey - d2c
+        if cc <= 0.0:
+            return 0.0
+        disc = bb * bb - a * cc
+        if disc < 0.0:
+            continue
+        t = (-bb - np.sqrt(disc)) / a
+        if t < best:
+            best = max(0.0, t)
+    return best
 
 
 @njit(cache=True, error_model="numpy")
@@ -692,6 +741,7 @@ def resolve(
     start: np.ndarray,
     items: np.ndarray,
     geo: np.ndarray,
+    near: np.ndarray,
 ) -> None:
     """Stage 1b: robots move in index order, each stopping at its first contact and sliding.
 
@@ -715,7 +765,7 @@ def resolve(
             continue
         px = x[i]
         py = y[i]
-        t, j = _sweep(bp, x, y, i, px, py, vx, vy, -1, start, items, geo)
+        t, j, k = _sweep(bp, x, y, i, px, py, vx, vy, start, items, geo, near)
         if j < 0:
             if arrive[i]:
                 x[i] = target_x[i]
@@ -738,7 +788,7 @@ def resolve(
             dot = rx * nx_ + ry * ny_
             rx -= dot * nx_
             ry -= dot * ny_
-            t2, _ = _sweep(bp, x, y, i, qx, qy, rx, ry, j, start, items, geo)
+            t2 = _slide(bp, x, y, qx, qy, rx, ry, j, near, k)
             qx += t2 * rx
             qy += t2 * ry
         x[i] = qx
@@ -822,6 +872,7 @@ class Extra(NamedTuple):
     arrive: np.ndarray  # bool[robots], scratch: the displacement ends on the target
     body_start: np.ndarray  # int32[cells + 1], scratch: robots by bucket
     body_items: np.ndarray  # int32[robots]
+    near: np.ndarray  # int32[9 robots + 9], scratch: the bodies a mover's slide can meet
     geo: np.ndarray  # float64[6], scratch: the body grid's 1 / cell edge and bucket mask
 
 
@@ -842,6 +893,7 @@ def initial(p: Params, bp: BodyParams, key: uint64) -> tuple:
         np.zeros(n, np.bool_),
         np.zeros(bp.cells + 1 if bp.grid_on else 1, np.int32),
         np.zeros(n, np.int32),
+        np.zeros(9 * n + 9, np.int32),
         np.zeros(6),
     )
     return s, e
@@ -963,7 +1015,7 @@ def simulate_run(
     load, grazed, demand, hunger, loneliness = s.load, s.grazed, s.demand, s.hunger, s.loneliness
     near_start, near_items = s.near_start, s.near_items
     head_x, head_y, move_x, move_y, arrive = e.head_x, e.head_y, e.move_x, e.move_y, e.arrive
-    body_start, body_items, geo = e.body_start, e.body_items, e.geo
+    body_start, body_items, geo, near = e.body_start, e.body_items, e.geo, e.near
     for t in range(p.steps):
         heard = tally[T_INVITERS] > 0
         _before_move(
@@ -971,7 +1023,9 @@ def simulate_run(
             graze_start, graze_items, invite_start, invite_items, heard, head_x, head_y,
             move_x, move_y, arrive, body_start, body_items, geo,
         )  # fmt: skip
-        resolve(bp, x, y, target_x, target_y, move_x, move_y, arrive, body_start, body_items, geo)
+        resolve(
+            bp, x, y, target_x, target_y, move_x, move_y, arrive, body_start, body_items, geo, near
+        )
         _after_move(
             p, bp, key, t, x, y, behaviour, patch, target_x, target_y, prey_x, prey_y,
             prey_left, patch_cell_start, patch_cell_items, load, grazed, demand, tally,
