@@ -49,16 +49,27 @@ def _timed(config, runs: int) -> float:
 def bench_sixty(runs: int, steps: int, repeats: int) -> dict:
     point = load_scenario("paper-a", {"steps": steps})
     body = load_scenario("bodies-a", {"steps": steps})
-    _timed(point, 2)
-    _timed(body, 2)  # compile (or load from cache) outside the timing
-    tp, tb = [], []
+    radius = point.replace({"robots.radius": body.robots.radius})  # bodies, nothing else
+    for c in (point, body, radius):
+        _timed(c, 2)  # compile (or load from cache) outside the timing
+    tp, tb, tr = [], [], []
     for _ in range(repeats):
         tp.append(_timed(point, runs))
         tb.append(_timed(body, runs))
+        tr.append(_timed(radius, runs))
     robot_steps = runs * point.robots.count * steps
     p_ns = float(np.median(tp)) / robot_steps * 1e9
     b_ns = float(np.median(tb)) / robot_steps * 1e9
-    return {"runs": runs, "steps": steps, "point_ns": p_ns, "body_ns": b_ns, "ratio": b_ns / p_ns}
+    r_ns = float(np.median(tr)) / robot_steps * 1e9
+    return {
+        "runs": runs,
+        "steps": steps,
+        "point_ns": p_ns,
+        "body_ns": b_ns,
+        "ratio": b_ns / p_ns,
+        "radius_ns": r_ns,
+        "radius_ratio": r_ns / p_ns,
+    }
 
 
 def swarm_config(n: int, steps: int):
@@ -170,6 +181,8 @@ def report_lines(b: dict) -> list[str]:
         f"| point model (paper-a) | {s['point_ns']:.1f} |",
         f"| bodies (bodies-a), kernel | {s['body_ns']:.1f} |",
         f"| **bodies / point** | **{s['ratio']:.2f}x** (goal at most 2x) |",
+        f"| radius 0.35 only (paper-a with bodies), kernel | {s.get('radius_ns', float('nan')):.1f} "
+        f"({s.get('radius_ratio', float('nan')):.2f}x the point model) |",
         f"| bodies, chipmunk (pymunk), CPU per robot-step | {chip_ns:.0f} "
         f"({chip_ns / kern_ns:.0f}x the kernel's {kern_ns:.0f} in the same processes) |",
         "",
