@@ -102,8 +102,9 @@ NOISE_CUT = 4.0
 MAX_SCATTER_ATTEMPTS = 10_000
 #: Scattered bodies may cover at most this share of the scatter disc (rejection sampling).
 MAX_SCATTER_COVER = 0.35
-#: The body grid hashes its cells into a power of two of buckets, at least 2 per robot (at
-#: least 16), and never more than this.
+#: The body grid hashes its cells into a power of two of buckets, at least 8 per robot (at
+#: least 64: a query's 9 buckets then rarely hold robots of other cells), and never more than
+#: this.
 MAX_BODY_CELLS = 1 << 22
 _TO_UNIT = 1.0 / 9007199254740992.0
 
@@ -257,7 +258,7 @@ def make_body_params(config: Config, p: Params) -> tuple[Params, BodyParams]:
         offset_y=oy,
         grid_on=r > 0 or avoid > 0,
         reach=reach * (1.0 + 1e-9) + 1e-12,
-        cells=min(MAX_BODY_CELLS, 1 << max(4, (2 * p.robots - 1).bit_length())),
+        cells=min(MAX_BODY_CELLS, 1 << max(6, (8 * p.robots - 1).bit_length())),
     )
     return p, bp
 
