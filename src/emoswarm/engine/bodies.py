@@ -6,14 +6,15 @@ collision avoidance and robot dynamics are taken into account" as the next step.
 owns that model, as options of the same engine (MODEL.md, "Robots with bodies"):
 
 - ``robots.radius``: discs that never overlap by more than :data:`OVERLAP_TOLERANCE` of a
-  diameter. A searching robot sweeps its step against every body near it (cell lists) and
+  diameter. A searching robot sweeps its step against every body near it (a hashed grid) and
   stops at the first contact, then slides along that body with what is left of its step
-  (kinematic robots: they never push one another). Grazing and shut-down robots do not move:
-  they stay where they stopped, as obstacles. A patch holds only as many grazers as fit on it;
+  (kinematic robots: they never push one another; pymunk's do, engine/chipmunk.py). Grazing
+  and shut-down robots do not move: they stay where they stopped, as obstacles. A patch holds only as many grazers as fit on it;
   the others queue around it, bumping and sliding, until one of them reaches the disc.
-- ``robots.max_turn``: the heading changes by at most this much per step; random search is a
-  correlated walk (uniform turn in [-max_turn, max_turn]); directed search turns toward its
-  target by at most max_turn, turning on the spot while the target is further round than that.
+- ``robots.max_turn``: the heading (a unit vector, turned by rotation) changes by at most this
+  much per step; random search is a correlated walk (uniform turn in [-max_turn, max_turn]);
+  directed search turns toward its target by at most max_turn, turning on the spot while the
+  target is further round than that.
 - ``robots.avoidance_range``: a searching robot that senses a body ahead (within 90 degrees of
   its heading) with a gap below this turns away from it (by max_turn, at most 90 degrees)
   instead of its random turn. Recruits in their final approach (target within the range plus
@@ -101,7 +102,9 @@ NOISE_CUT = 4.0
 MAX_SCATTER_ATTEMPTS = 10_000
 #: Scattered bodies may cover at most this share of the scatter disc (rejection sampling).
 MAX_SCATTER_COVER = 0.35
-#: The body grid has at most max(4096, 4 robots) cells, and never more than this.
+#: The body grid hashes its cells into a power of two of buckets, at least 8 per robot (at
+#: least 64: a query's 9 buckets then rarely hold robots of other cells), and never more than
+#: this.
 MAX_BODY_CELLS = 1 << 22
 _TO_UNIT = 1.0 / 9007199254740992.0
 
@@ -113,6 +116,10 @@ class BodyParams(NamedTuple):
     contact: float  # centre distance at which a sweep stops: 2 r (1 + CONTACT_MARGIN)
     max_turn: float
     turn_free: bool  # max_turn >= pi: any heading, the paper's walk
+    turn_cos: float  # cos and sin of max_turn (directed search turns by it)
+    turn_sin: float
+    avoid_cos: float  # cos and sin of the avoidance turn, min(max_turn, pi / 2)
+    avoid_sin: float
     avoidance_range: float
     detect_probability: float
     loss_probability: float
@@ -121,7 +128,7 @@ class BodyParams(NamedTuple):
     offset_y: np.ndarray
     grid_on: bool  # bodies or avoidance: the robots are binned every step
     reach: float  # the body grid's cell edge is at least this
-    cells: int  # at most this many cells in the body grid
+    cells: int  # buckets of the body grid's hash table (a power of two)
 
 
 # --------------------------------------------------------------------------- set-up (Python)
@@ -239,6 +246,10 @@ def make_body_params(config: Config, p: Params) -> tuple[Params, BodyParams]:
         contact=2.0 * r * (1.0 + CONTACT_MARGIN),
         max_turn=float(config.robots.max_turn),
         turn_free=float(config.robots.max_turn) >= math.pi,
+        turn_cos=math.cos(float(config.robots.max_turn)),
+        turn_sin=math.sin(float(config.robots.max_turn)),
+        avoid_cos=math.cos(min(float(config.robots.max_turn), 0.5 * math.pi)),
+        avoid_sin=math.sin(min(float(config.robots.max_turn), 0.5 * math.pi)),
         avoidance_range=avoid,
         detect_probability=float(config.sensing.detect_probability),
         loss_probability=float(config.radio.loss_probability),
@@ -247,7 +258,7 @@ def make_body_params(config: Config, p: Params) -> tuple[Params, BodyParams]:
         offset_y=oy,
         grid_on=r > 0 or avoid > 0,
         reach=reach * (1.0 + 1e-9) + 1e-12,
-        cells=min(MAX_BODY_CELLS, max(4096, 4 * p.robots)),
+        cells=min(MAX_BODY_CELLS, 1 << max(6, (8 * p.robots - 1).bit_length())),
     )
     return p, bp
 
@@ -263,13 +274,10 @@ def _pair(sk: uint64, i: int, j: int, stream: int) -> float:
 
 
 @njit(inline="always", cache=True)
-def _wrap(a: float) -> float:
-    """An angle in [-pi, pi), for |a| < 3 pi (a heading plus or minus a turn): no fmod."""
-    if a >= np.pi:
-        return a - TWO_PI
-    if a < -np.pi:
-        return a + TWO_PI
-    return a
+def _lost(sk: uint64, i: int, j: int) -> float:
+    """A draw in [0, 1) for (listener i, inviter j): is the invite lost (one mix per pair)."""
+    h = mix64(sk ^ (uint64(i) * _C_ROBOT + uint64(j) * _GOLDEN + uint64(STREAM_RADIO_LOSS)))
+    return float(h >> uint64(11)) * _TO_UNIT
 
 
 # --------------------------------------------------------------------------- release
@@ -322,7 +330,13 @@ def initial_heading(heading: np.ndarray, key: uint64) -> None:
 # --------------------------------------------------------------------------- body grid
 
 
-@njit(cache=True)
+@njit(inline="always", cache=True)
+def _bucket(gx: int, gy: int, mask: int) -> int:
+    """The hash table's bucket of grid cell (gx, gy): cells of any sign, no bounding box."""
+    return ((gx * 73856093) ^ (gy * 19349663)) & mask
+
+
+@njit(cache=True, error_model="numpy")
 def bin_bodies(
     bp: BodyParams,
     x: np.ndarray,
@@ -331,42 +345,28 @@ def bin_bodies(
     items: np.ndarray,
     geo: np.ndarray,
 ) -> None:
-    """Every robot into a grid over the robots' bounding box, cells at least bp.reach wide.
+    """Every robot into a hashed grid: cells bp.reach wide, hashed into bp.cells buckets.
 
-    Robots may leave the field, so the grid covers where they are, not the field. geo gets
-    (x0, y0, scale_x, scale_y, nx, ny).
+    Robots may leave the field, so the grid is unbounded; a bucket may hold the robots of
+    several cells (a query then meets a few far ones and the geometry drops them), and the
+    cost of a step is O(robots) whatever their spread. geo gets (1 / cell edge, mask).
     """
     n = x.shape[0]
-    x0 = x.min()
-    y0 = y.min()
-    wx = x.max() - x0
-    wy = y.max() - y0
-    nx = max(1, min(2048, int(math.floor(wx / bp.reach))))
-    ny = max(1, min(2048, int(math.floor(wy / bp.reach))))
-    if nx * ny > bp.cells:  # at most bp.cells cells: shrink both axes alike
-        f = np.sqrt(bp.cells / (nx * ny))
-        nx = max(1, int(nx * f))
-        ny = max(1, int(ny * f))
-    sx = nx / wx if wx > 0 else 0.0
-    sy = ny / wy if wy > 0 else 0.0
-    geo[0] = x0
-    geo[1] = y0
-    geo[2] = sx
-    geo[3] = sy
-    geo[4] = nx
-    geo[5] = ny
-    cells = nx * ny
-    start[: cells + 1] = 0
+    inv = 1.0 / bp.reach
+    mask = bp.cells - 1
+    geo[0] = inv
+    geo[1] = mask
+    start[: bp.cells + 1] = 0
     for i in range(n):
-        c = cell_of(y[i] - y0, sy, ny) * nx + cell_of(x[i] - x0, sx, nx)
+        c = _bucket(int(np.floor(x[i] * inv)), int(np.floor(y[i] * inv)), mask)
         start[c + 1] += 1
-    for c in range(cells):
+    for c in range(bp.cells):
         start[c + 1] += start[c]
     for i in range(n):
-        c = cell_of(y[i] - y0, sy, ny) * nx + cell_of(x[i] - x0, sx, nx)
+        c = _bucket(int(np.floor(x[i] * inv)), int(np.floor(y[i] * inv)), mask)
         items[start[c]] = i
         start[c] += 1
-    for c in range(cells, 0, -1):
+    for c in range(bp.cells, 0, -1):
         start[c] = start[c - 1]
     start[0] = 0
 
@@ -374,7 +374,7 @@ def bin_bodies(
 # --------------------------------------------------------------------------- stage 1a: plan
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True)
 def _hear(
     p: Params,
     bp: BodyParams,
@@ -384,9 +384,9 @@ def _hear(
     start: np.ndarray,
     items: np.ndarray,
     i: int,
-    out: np.ndarray,
-) -> int:
-    """The nearest inviter heard by robot i (measured distance), -1 if none; out = its estimate.
+) -> tuple:
+    """(j, ex, ey): the nearest inviter j heard by robot i (measured distance), -1 if none,
+    and where robot i places it.
 
     Without loss or noise: the kernel's rule (true distance < range, lowest index among
     equals) and the inviter's own position.
@@ -412,12 +412,10 @@ def _hear(
                     dx = x[j] - x[i]
                     dy = y[j] - y[i]
                     d2 = dx * dx + dy * dy
-                    if d2 < near2 and not (
-                        loss > 0.0 and _pair(sk, i, j, STREAM_RADIO_LOSS) < loss
-                    ):
+                    if d2 < near2 and not (loss > 0.0 and _lost(sk, i, j) < loss):
                         near2 = d2
         if near2 == np.inf:
-            return -1
+            return -1, 0.0, 0.0
         reach = min(rng + NOISE_CUT * sd, np.sqrt(near2) + 2.0 * NOISE_CUT * sd)
         reach2 = reach * reach
     best = -1
@@ -433,7 +431,7 @@ def _hear(
                 d2 = dx * dx + dy * dy
                 if sd > 0.0 and d2 > reach2:
                     continue  # cannot be measured nearest, nor within range
-                if loss > 0.0 and _pair(sk, i, j, STREAM_RADIO_LOSS) < loss:
+                if loss > 0.0 and _lost(sk, i, j) < loss:
                     continue
                 if sd <= 0.0:
                     d = d2  # squared, as the kernel compares
@@ -447,44 +445,40 @@ def _hear(
                     best_d = d
                     best = j
                     best_true = d2
-    if best >= 0:
-        if sd <= 0.0:
-            out[0] = x[best]
-            out[1] = y[best]
-        else:
-            t = np.sqrt(best_true)
-            f = best_d / t if t > 0.0 else 0.0
-            out[0] = x[i] + f * (x[best] - x[i])
-            out[1] = y[i] + f * (y[best] - y[i])
-    return best
+    if best < 0:
+        return -1, 0.0, 0.0
+    if sd <= 0.0:
+        return best, x[best], y[best]
+    t = np.sqrt(best_true)
+    f = best_d / t if t > 0.0 else 0.0
+    return best, x[i] + f * (x[best] - x[i]), y[i] + f * (y[best] - y[i])
 
 
-@njit(cache=True, error_model="numpy")
-def _avoid_turn(
+@njit(inline="always", cache=True)
+def _avoid_side(
     bp: BodyParams,
     x: np.ndarray,
     y: np.ndarray,
-    h: float,
+    hx: float,
+    hy: float,
     i: int,
     start: np.ndarray,
     items: np.ndarray,
     geo: np.ndarray,
 ) -> float:
-    """The turn away from the nearest body sensed ahead within the avoidance range (0: none)."""
-    x0, y0, sx, sy = geo[0], geo[1], geo[2], geo[3]
-    nx = int(geo[4])
-    ny = int(geo[5])
-    cx = cell_of(x[i] - x0, sx, nx)
-    cy = cell_of(y[i] - y0, sy, ny)
-    hx = np.cos(h)
-    hy = np.sin(h)
+    """Which way to turn away from the nearest body sensed ahead within the avoidance range:
+    -1 (clockwise: the body is on the left), +1 (anticlockwise), 0 (nothing sensed)."""
+    inv = geo[0]
+    mask = int(geo[1])
+    cx = int(np.floor(x[i] * inv))
+    cy = int(np.floor(y[i] * inv))
     reach = 2.0 * bp.radius + bp.avoidance_range
     best_d2 = reach * reach
     best = -1
     side = 0.0
-    for gy in range(max(0, cy - 1), min(ny, cy + 2)):
-        for gx in range(max(0, cx - 1), min(nx, cx + 2)):
-            c = gy * nx + gx
+    for gy in range(cy - 1, cy + 2):
+        for gx in range(cx - 1, cx + 2):
+            c = _bucket(gx, gy, mask)
             for q in range(start[c], start[c + 1]):
                 j = items[q]
                 if j == i:
@@ -499,8 +493,7 @@ def _avoid_turn(
                     side = hx * ey - hy * ex  # > 0: the body is on the left
     if best < 0:
         return 0.0
-    turn = min(bp.max_turn, 0.5 * np.pi)
-    return -turn if side > 0.0 else turn
+    return -1.0 if side > 0.0 else 1.0
 
 
 @njit(cache=True, error_model="numpy")
@@ -512,7 +505,8 @@ def plan(
     behaviour: np.ndarray,
     target_x: np.ndarray,
     target_y: np.ndarray,
-    heading: np.ndarray,
+    head_x: np.ndarray,
+    head_y: np.ndarray,
     move_x: np.ndarray,
     move_y: np.ndarray,
     arrive: np.ndarray,
@@ -528,12 +522,12 @@ def plan(
     """Stage 1a: listen (loss, noise), then each searching robot's heading and displacement.
 
     Nothing moves here; :func:`resolve` (or pymunk) moves the robots by move_x, move_y, and
-    puts a robot with ``arrive`` set exactly on its target when nothing blocks it.
+    puts a robot with ``arrive`` set exactly on its target when nothing blocks it. Headings
+    are unit vectors (head_x, head_y), turned by rotation: no angle is taken per step.
     """
     l = p.step_length
     commit = p.commit
     hk = step_key(key, uint64(step))
-    est = np.empty(2)
     avoid = bp.avoidance_range > 0.0
     dock2 = (bp.contact + bp.avoidance_range + l) ** 2
     for i in range(behaviour.shape[0]):
@@ -543,71 +537,88 @@ def plan(
         arrive[i] = False
         if b != RANDOM_SEARCH and b != DIRECTED_SEARCH:
             continue
-        j = _hear(p, bp, hk, x, y, invite_start, invite_items, i, est) if heard else -1
+        if heard:
+            j, ex, ey = _hear(p, bp, hk, x, y, invite_start, invite_items, i)
+        else:
+            j, ex, ey = -1, 0.0, 0.0
         if j >= 0:
             if b == DIRECTED_SEARCH and commit:
                 dx = target_x[i] - x[i]
                 dy = target_y[i] - y[i]
-                ex = est[0] - x[i]
-                ey = est[1] - y[i]
-                if ex * ex + ey * ey < dx * dx + dy * dy:
-                    target_x[i] = est[0]
-                    target_y[i] = est[1]
+                ex_ = ex - x[i]
+                ey_ = ey - y[i]
+                if ex_ * ex_ + ey_ * ey_ < dx * dx + dy * dy:
+                    target_x[i] = ex
+                    target_y[i] = ey
             else:
-                target_x[i] = est[0]
-                target_y[i] = est[1]
+                target_x[i] = ex
+                target_y[i] = ey
             behaviour[i] = DIRECTED_SEARCH
             b = DIRECTED_SEARCH
         elif b == DIRECTED_SEARCH and not commit:
             behaviour[i] = RANDOM_SEARCH
             b = RANDOM_SEARCH
-        h = heading[i]
+        hx = head_x[i]
+        hy = head_y[i]
         if b == RANDOM_SEARCH:
-            turn = _avoid_turn(bp, x, y, h, i, body_start, body_items, geo) if avoid else 0.0
-            if turn == 0.0 and bp.turn_free:
+            side = _avoid_side(bp, x, y, hx, hy, i, body_start, body_items, geo) if avoid else 0.0
+            if side == 0.0 and bp.turn_free:
                 # The point kernel's own heading (rng.heading), so that points walk its walk.
                 ux, uy = unit_heading(bits(hk, i, STREAM_HEADING))
-                heading[i] = np.arctan2(uy, ux)
+                head_x[i] = ux
+                head_y[i] = uy
                 move_x[i] = l * ux
                 move_y[i] = l * uy
                 continue
-            if turn != 0.0:
-                h = _wrap(h + turn)
+            if side != 0.0:
+                c = bp.avoid_cos
+                s = side * bp.avoid_sin
             else:
-                h = _wrap(h + bp.max_turn * (2.0 * draw(hk, i, STREAM_TURN) - 1.0))
-            heading[i] = h
-            move_x[i] = l * np.cos(h)
-            move_y[i] = l * np.sin(h)
+                a = bp.max_turn * (2.0 * draw(hk, i, STREAM_TURN) - 1.0)
+                c = np.cos(a)
+                s = np.sin(a)
+            ux = c * hx - s * hy
+            uy = s * hx + c * hy
+            head_x[i] = ux
+            head_y[i] = uy
+            move_x[i] = l * ux
+            move_y[i] = l * uy
             continue
         dx = target_x[i] - x[i]
         dy = target_y[i] - y[i]
         d2 = dx * dx + dy * dy
         if avoid and d2 > dock2:
-            turn = _avoid_turn(bp, x, y, h, i, body_start, body_items, geo)
-            if turn != 0.0:
-                h = _wrap(h + turn)
-                heading[i] = h
-                move_x[i] = l * np.cos(h)
-                move_y[i] = l * np.sin(h)
+            side = _avoid_side(bp, x, y, hx, hy, i, body_start, body_items, geo)
+            if side != 0.0:
+                s = side * bp.avoid_sin
+                ux = bp.avoid_cos * hx - s * hy
+                uy = s * hx + bp.avoid_cos * hy
+                head_x[i] = ux
+                head_y[i] = uy
+                move_x[i] = l * ux
+                move_y[i] = l * uy
                 continue
         if d2 == 0.0:
             arrive[i] = True
             continue
-        want = np.arctan2(dy, dx)
-        if not bp.turn_free:
-            diff = _wrap(want - h)
-            if abs(diff) > bp.max_turn:  # turn on the spot first
-                heading[i] = _wrap(h + (bp.max_turn if diff > 0.0 else -bp.max_turn))
-                continue
-        heading[i] = want
         d = np.sqrt(d2)
+        ux = dx / d
+        uy = dy / d
+        if not bp.turn_free and hx * ux + hy * uy < bp.turn_cos:
+            # further round than max_turn: turn on the spot first, toward the target's side
+            s = bp.turn_sin if hx * uy - hy * ux > 0.0 else -bp.turn_sin
+            head_x[i] = bp.turn_cos * hx - s * hy
+            head_y[i] = s * hx + bp.turn_cos * hy
+            continue
+        head_x[i] = ux
+        head_y[i] = uy
         if d <= l:
             move_x[i] = dx
             move_y[i] = dy
             arrive[i] = True
         else:
-            move_x[i] = l * dx / d
-            move_y[i] = l * dy / d
+            move_x[i] = l * ux
+            move_y[i] = l * uy
 
 
 # --------------------------------------------------------------------------- stage 1b: move
@@ -623,40 +634,44 @@ def _sweep(
     py: float,
     vx: float,
     vy: float,
-    skip: int,
     start: np.ndarray,
     items: np.ndarray,
     geo: np.ndarray,
-    hit: np.ndarray,
-) -> float:
-    """The share t in [0, 1] of the displacement (vx, vy) from (px, py) before the first contact.
-
-    hit[0] gets the body touched (-1 if none). Bodies moving apart never block.
-    """
-    x0, y0, sx, sy = geo[0], geo[1], geo[2], geo[3]
-    nx = int(geo[4])
-    ny = int(geo[5])
-    cx = cell_of(x[i] - x0, sx, nx)  # binned where it started this step
-    cy = cell_of(y[i] - y0, sy, ny)
+    near: np.ndarray,
+) -> tuple:
+    """(t, j, k): the share t in [0, 1] of the displacement (vx, vy) from (px, py) before the
+    first contact, the body j touched (-1 if none), and near[:k] the bodies within a contact
+    plus the step's length of (px, py): all a slide from the contact can meet. Bodies moving
+    apart never block."""
+    inv = geo[0]
+    mask = int(geo[1])
+    cx = int(np.floor(x[i] * inv))  # binned where it started this step
+    cy = int(np.floor(y[i] * inv))
     a = vx * vx + vy * vy
     d2c = bp.contact * bp.contact
+    keep = bp.contact * (1.0 + 1e-9) + np.sqrt(a) * (1.0 + 1e-9)
+    keep2 = keep * keep
     best = 1.0
-    hit[0] = -1
-    if a == 0.0:
-        return 1.0
-    for gy in range(max(0, cy - 1), min(ny, cy + 2)):
-        for gx in range(max(0, cx - 1), min(nx, cx + 2)):
-            c = gy * nx + gx
+    hit = -1
+    k = 0
+    for gy in range(cy - 1, cy + 2):
+        for gx in range(cx - 1, cx + 2):
+            c = _bucket(gx, gy, mask)
             for q in range(start[c], start[c + 1]):
                 j = items[q]
-                if j in (i, skip):
+                if j == i:
                     continue
                 ex = px - x[j]
                 ey = py - y[j]
+                e2 = ex * ex + ey * ey
+                if e2 > keep2:
+                    continue  # out of reach of this step and any slide after it
+                near[k] = j
+                k += 1
                 bb = vx * ex + vy * ey
                 if bb >= 0.0:
                     continue  # not approaching
-                cc = ex * ex + ey * ey - d2c
+                cc = e2 - d2c
                 if cc <= 0.0:
                     t = 0.0
                 else:
@@ -667,9 +682,50 @@ def _sweep(
                     if t < 0.0:
                         t = 0.0
                 # ties go to the lowest index, so the result does not depend on the grid
-                if t < best or (t == best and (hit[0] < 0 or j < hit[0])):
+                if t < best or (t == best and (hit < 0 or j < hit)):
                     best = t
-                    hit[0] = j
+                    hit = j
+    return best, hit, k
+
+
+@njit(inline="always", cache=True)
+def _slide(
+    bp: BodyParams,
+    x: np.ndarray,
+    y: np.ndarray,
+    px: float,
+    py: float,
+    vx: float,
+    vy: float,
+    skip: int,
+    near: np.ndarray,
+    k: int,
+) -> float:
+    """The share t in [0, 1] of the slide (vx, vy) from (px, py) before the first contact with
+    a body of near[:k] other than skip (the one it slides along)."""
+    a = vx * vx + vy * vy
+    d2c = bp.contact * bp.contact
+    best = 1.0
+    if a == 0.0:
+        return 1.0
+    for q in range(k):
+        j = near[q]
+        if j == skip:
+            continue
+        ex = px - x[j]
+        ey = py - y[j]
+        bb = vx * ex + vy * ey
+        if bb >= 0.0:
+            continue
+        cc = ex * ex + ey * ey - d2c
+        if cc <= 0.0:
+            return 0.0
+        disc = bb * bb - a * cc
+        if disc < 0.0:
+            continue
+        t = (-bb - np.sqrt(disc)) / a
+        if t < best:
+            best = max(0.0, t)
     return best
 
 
@@ -686,6 +742,7 @@ def resolve(
     start: np.ndarray,
     items: np.ndarray,
     geo: np.ndarray,
+    near: np.ndarray,
 ) -> None:
     """Stage 1b: robots move in index order, each stopping at its first contact and sliding.
 
@@ -693,7 +750,6 @@ def resolve(
     bodies ever overlap (beyond rounding). A robot's whole path stays within one step of
     where it was binned, so the 3 x 3 cells around its start hold every body it can touch.
     """
-    hit = np.empty(1, np.int64)
     bodies = bp.radius > 0.0
     for i in range(x.shape[0]):
         vx = move_x[i]
@@ -710,8 +766,7 @@ def resolve(
             continue
         px = x[i]
         py = y[i]
-        t = _sweep(bp, x, y, i, px, py, vx, vy, -1, start, items, geo, hit)
-        j = hit[0]
+        t, j, k = _sweep(bp, x, y, i, px, py, vx, vy, start, items, geo, near)
         if j < 0:
             if arrive[i]:
                 x[i] = target_x[i]
@@ -734,7 +789,7 @@ def resolve(
             dot = rx * nx_ + ry * ny_
             rx -= dot * nx_
             ry -= dot * ny_
-            t2 = _sweep(bp, x, y, i, qx, qy, rx, ry, j, start, items, geo, hit)
+            t2 = _slide(bp, x, y, qx, qy, rx, ry, j, near, k)
             qx += t2 * rx
             qy += t2 * ry
         x[i] = qx
@@ -762,7 +817,7 @@ def detect(
     key: uint64,
     step: int,
 ) -> None:
-    """Stage 2 (kernel.move_and_detect's detection) with the detect probability and arrival.
+    """Stage 2 (kernel.detect) with the detect probability and arrival.
 
     A robot whose centre is on a patch with prey left notices it with probability
     sensing.detect_probability. A recruit that reached its target (a body: touches it) and
@@ -811,13 +866,15 @@ def detect(
 class Extra(NamedTuple):
     """The body model's arrays of one run, beside the kernel's State."""
 
-    heading: np.ndarray  # float64[robots], radians
+    head_x: np.ndarray  # float64[robots]: the heading, a unit vector (angle: arctan2(y, x))
+    head_y: np.ndarray
     move_x: np.ndarray  # float64[robots], scratch: this step's planned displacement
     move_y: np.ndarray
     arrive: np.ndarray  # bool[robots], scratch: the displacement ends on the target
-    body_start: np.ndarray  # int32[cells**2 + 1], scratch: robots by cell
+    body_start: np.ndarray  # int32[cells + 1], scratch: robots by bucket
     body_items: np.ndarray  # int32[robots]
-    geo: np.ndarray  # float64[6], scratch: the body grid's box and cells
+    near: np.ndarray  # int32[9 robots + 9], scratch: the bodies a mover's slide can meet
+    geo: np.ndarray  # float64[6], scratch: the body grid's 1 / cell edge and bucket mask
 
 
 @njit(cache=True)
@@ -830,111 +887,92 @@ def initial(p: Params, bp: BodyParams, key: uint64) -> tuple:
     heading = np.empty(n)
     initial_heading(heading, key)
     e = Extra(
-        heading,
+        np.cos(heading),
+        np.sin(heading),
         np.zeros(n),
         np.zeros(n),
         np.zeros(n, np.bool_),
         np.zeros(bp.cells + 1 if bp.grid_on else 1, np.int32),
         np.zeros(n, np.int32),
+        np.zeros(9 * n + 9, np.int32),
         np.zeros(6),
     )
     return s, e
+
+
+# The stages of a step, on arrays. A run (simulate_run) takes the arrays out of its State and
+# Extra once and calls these every step: handing the tuples themselves to a compiled function
+# takes and drops a reference to each of their arrays per call (engine/kernel.py's docstring),
+# which was most of a 60-robot step. Inlined, so they pay nothing either.
+
+
+@njit(inline="always", cache=True)
+def _before_move(
+    p, bp, key, t, x, y, behaviour, target_x, target_y, inviting, invite_reps, graze_start,
+    graze_items, invite_start, invite_items, heard, head_x, head_y, move_x, move_y, arrive,
+    body_start, body_items, geo,
+):  # fmt: skip
+    if heard:
+        kernel.bin_inviters(
+            p, x, y, inviting, invite_reps, graze_start, graze_items, invite_start, invite_items
+        )
+    if bp.grid_on:
+        bin_bodies(bp, x, y, body_start, body_items, geo)
+    plan(
+        p, bp, x, y, behaviour, target_x, target_y, head_x, head_y, move_x, move_y, arrive,
+        heard, invite_start, invite_items, body_start, body_items, geo, key, t,
+    )  # fmt: skip
+
+
+@njit(inline="always", cache=True)
+def _after_move(
+    p, bp, key, t, x, y, behaviour, patch, target_x, target_y, prey_x, prey_y, prey_left,
+    patch_cell_start, patch_cell_items, load, grazed, demand, tally, graze_start, graze_items,
+    hunger, loneliness, inviting, near_start, near_items,
+):  # fmt: skip
+    detect(
+        p, bp, x, y, behaviour, patch, target_x, target_y, prey_x, prey_y, prey_left,
+        patch_cell_start, patch_cell_items, key, t,
+    )  # fmt: skip
+    kernel.graze(
+        p, key, t, behaviour, load, grazed, patch, prey_left, demand, tally, graze_start,
+        graze_items,
+    )  # fmt: skip
+    kernel.emotions_and_invites(
+        p, 0, p.robots, behaviour, grazed, hunger, loneliness, inviting, x, y, patch,
+        near_start, near_items, graze_start, graze_items,
+    )  # fmt: skip
+    kernel.tally_invites(p, inviting, tally, graze_start, graze_items)
 
 
 @njit(cache=True)
 def before_move(p: Params, bp: BodyParams, s: kernel.State, e: Extra, key: uint64, t: int) -> bool:
     """Bin the inviters and the bodies, then plan every searching robot's move (stage 1a)."""
     heard = s.tally[T_INVITERS] > 0
-    if heard:
-        kernel.bin_inviters(
-            p,
-            s.x,
-            s.y,
-            s.inviting,
-            s.invite_reps,
-            s.graze_start,
-            s.graze_items,
-            s.invite_start,
-            s.invite_items,
-        )
-    if bp.grid_on:
-        bin_bodies(bp, s.x, s.y, e.body_start, e.body_items, e.geo)
-    plan(
-        p,
-        bp,
-        s.x,
-        s.y,
-        s.behaviour,
-        s.target_x,
-        s.target_y,
-        e.heading,
-        e.move_x,
-        e.move_y,
-        e.arrive,
-        heard,
-        s.invite_start,
-        s.invite_items,
-        e.body_start,
-        e.body_items,
-        e.geo,
-        key,
-        t,
-    )
+    _before_move(
+        p, bp, key, t, s.x, s.y, s.behaviour, s.target_x, s.target_y, s.inviting,
+        s.invite_reps, s.graze_start, s.graze_items, s.invite_start, s.invite_items, heard,
+        e.head_x, e.head_y, e.move_x, e.move_y, e.arrive, e.body_start, e.body_items, e.geo,
+    )  # fmt: skip
     return heard
 
 
 @njit(cache=True)
 def after_move(p: Params, bp: BodyParams, s: kernel.State, key: uint64, t: int) -> None:
     """Stages 2 to 5: detect (with its probability), then the kernel's graze, emotions, invites."""
-    detect(
-        p,
-        bp,
-        s.x,
-        s.y,
-        s.behaviour,
-        s.patch,
-        s.target_x,
-        s.target_y,
-        s.prey_x,
-        s.prey_y,
-        s.prey_left,
-        s.patch_cell_start,
-        s.patch_cell_items,
-        key,
-        t,
-    )
-    kernel.graze(
-        p,
-        key,
-        t,
-        s.behaviour,
-        s.load,
-        s.grazed,
-        s.patch,
-        s.prey_left,
-        s.demand,
-        s.tally,
-        s.graze_start,
-        s.graze_items,
-    )
-    kernel.emotions_and_invites(
-        p,
-        0,
-        p.robots,
-        s.behaviour,
-        s.grazed,
-        s.hunger,
-        s.loneliness,
-        s.inviting,
-        s.x,
-        s.y,
-        s.patch,
-        s.near_start,
-        s.near_items,
-        s.graze_start,
-        s.graze_items,
-    )
-    kernel.tally_invites(p, s.inviting, s.tally, s.graze_start, s.graze_items)
+    _after_move(
+        p, bp, key, t, s.x, s.y, s.behaviour, s.patch, s.target_x, s.target_y, s.prey_x,
+        s.prey_y, s.prey_left, s.patch_cell_start, s.patch_cell_items, s.load, s.grazed,
+        s.demand, s.tally, s.graze_start, s.graze_items, s.hunger, s.loneliness, s.inviting,
+        s.near_start, s.near_items,
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def heading_angles(e: Extra, out: np.ndarray) -> None:
+    """The robots' headings as angles in [-pi, pi] (for records)."""
+    for i in range(out.shape[0]):
+        out[i] = np.arctan2(e.head_y[i], e.head_x[i])
 
 
 @njit(cache=True)
@@ -968,29 +1006,38 @@ def simulate_run(
         kernel._snapshot(s, rec, 0)
         rec[8][0] = s.prey_x
         rec[9][0] = s.prey_y
-        rec_heading[0] = e.heading
+        heading_angles(e, rec_heading[0])
+    # Every array taken out once (see _before_move).
+    x, y, behaviour, patch, tally = s.x, s.y, s.behaviour, s.patch, s.tally
+    target_x, target_y, inviting, invite_reps = s.target_x, s.target_y, s.inviting, s.invite_reps
+    graze_start, graze_items, invite_start = s.graze_start, s.graze_items, s.invite_start
+    invite_items, prey_x, prey_y, prey_left = s.invite_items, s.prey_x, s.prey_y, s.prey_left
+    patch_cell_start, patch_cell_items = s.patch_cell_start, s.patch_cell_items
+    load, grazed, demand, hunger, loneliness = s.load, s.grazed, s.demand, s.hunger, s.loneliness
+    near_start, near_items = s.near_start, s.near_items
+    head_x, head_y, move_x, move_y, arrive = e.head_x, e.head_y, e.move_x, e.move_y, e.arrive
+    body_start, body_items, geo, near = e.body_start, e.body_items, e.geo, e.near
     for t in range(p.steps):
-        before_move(p, bp, s, e, key, t)
+        heard = tally[T_INVITERS] > 0
+        _before_move(
+            p, bp, key, t, x, y, behaviour, target_x, target_y, inviting, invite_reps,
+            graze_start, graze_items, invite_start, invite_items, heard, head_x, head_y,
+            move_x, move_y, arrive, body_start, body_items, geo,
+        )  # fmt: skip
         resolve(
-            bp,
-            s.x,
-            s.y,
-            s.target_x,
-            s.target_y,
-            e.move_x,
-            e.move_y,
-            e.arrive,
-            e.body_start,
-            e.body_items,
-            e.geo,
+            bp, x, y, target_x, target_y, move_x, move_y, arrive, body_start, body_items, geo, near
         )
-        after_move(p, bp, s, key, t)
-        curve[t] = s.tally[T_REMOVED]
-        if steps_to_half < 0 and s.tally[T_REMOVED] >= half:
+        _after_move(
+            p, bp, key, t, x, y, behaviour, patch, target_x, target_y, prey_x, prey_y,
+            prey_left, patch_cell_start, patch_cell_items, load, grazed, demand, tally,
+            graze_start, graze_items, hunger, loneliness, inviting, near_start, near_items,
+        )  # fmt: skip
+        curve[t] = tally[T_REMOVED]
+        if steps_to_half < 0 and tally[T_REMOVED] >= half:
             steps_to_half = t + 1.0
         if record:
             kernel._snapshot(s, rec, t + 1)
-            rec_heading[t + 1] = e.heading
+            heading_angles(e, rec_heading[t + 1])
     return tallies(s, steps_to_half)
 
 

@@ -3,18 +3,23 @@
 ``physics.engine = "chipmunk"`` keeps every stage of the model (listening, heading choice,
 avoidance, detection, grazing, emotions, invites: engine/bodies.py and the kernel) and hands
 only the move itself to a physics engine: each robot is a pymunk disc of mass 1 with no
-friction and no bounce; a searching robot is a dynamic body driven at its planned
-displacement per step, a grazing or shut-down robot a kinematic body at rest (an obstacle
-nothing can push). A step is :data:`SUBSTEPS` pymunk steps; contacts are Chipmunk's own
-(impulses, not the kernel's sweep-and-slide), so searching robots may push one another.
+friction and no bounce. The model's rule is that robots move one at a time in index order,
+each against the others where they are now, and never push (MODEL.md, robots.radius), so a
+step goes in rounds (:func:`rounds`): the movers of a round, which cannot touch one another,
+are dynamic bodies driven at their planned displacement per step, every other robot is a
+kinematic body at rest (an obstacle nothing can push), and Chipmunk resolves the contacts
+(impulses over :data:`SUBSTEPS` sub-steps, not the kernel's sweep-and-slide).
 
-It is slow (Python drives pymunk robot by robot) and there for checking: on runs with bodies
-on, the two engines agree in distribution (tests/test_bodies_chipmunk.py).
+It is slow (Python drives pymunk round by round) and there for checking: on runs with bodies
+on, the two engines agree in distribution (tests/test_bodies_chipmunk.py; benchmarks/bodies.py
+at full size). It used to move every searcher at once: robots then shoved one another, which
+packed crowded patches tighter (MODEL.md, the note after "Robots with bodies").
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from emoswarm.config import ConfigError
 from emoswarm.engine import bodies
@@ -52,6 +57,98 @@ def _compiled(p: Params, bp: bodies.BodyParams, s: object, e: object, key: objec
     return bodies.before_move.compile(sig_b), bodies.after_move.compile(sig_a)
 
 
+def make_space(bp: bodies.BodyParams, x: np.ndarray, y: np.ndarray) -> tuple:
+    """A pymunk space with one frictionless disc of mass 1 per robot at (x, y), no bounce.
+
+    Every body is kinematic at rest (an obstacle nothing can push) except while it moves.
+    """
+    pymunk = _pymunk()
+    space = pymunk.Space()
+    space.gravity = (0.0, 0.0)
+    space.damping = 1.0
+    space.iterations = ITERATIONS
+    space.collision_slop = SLOP * bp.radius
+    robots = []
+    for i in range(x.shape[0]):
+        body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        body.position = (float(x[i]), float(y[i]))
+        shape = pymunk.Circle(body, bp.radius)
+        shape.mass = 1.0
+        shape.friction = 0.0
+        shape.elasticity = 0.0
+        space.add(body, shape)
+        robots.append(body)
+    return space, robots
+
+
+@njit(cache=True)
+def rounds(
+    x: np.ndarray,
+    y: np.ndarray,
+    move_x: np.ndarray,
+    move_y: np.ndarray,
+    behaviour: np.ndarray,
+    contact: float,
+) -> np.ndarray:
+    """Which round each robot moves in (-1: it does not move this step).
+
+    The kernel's rule is that robots move one at a time in index order, each against the
+    others where they are now, so nobody is pushed. Two movers that cannot touch (centres
+    further apart than a contact plus both their steps) may move at once; so a mover goes in
+    the round after the last lower-indexed mover it could touch.
+    """
+    n = x.shape[0]
+    out = np.full(n, -1, np.int64)
+    for i in range(n):
+        b = behaviour[i]
+        if b in (GRAZING, SHUT_DOWN) or (move_x[i] == 0.0 and move_y[i] == 0.0):
+            continue
+        si = np.sqrt(move_x[i] ** 2 + move_y[i] ** 2)
+        r = 0
+        for j in range(i):
+            if out[j] < r:
+                continue  # not moving, or it would not put i in a later round
+            sj = np.sqrt(move_x[j] ** 2 + move_y[j] ** 2)
+            reach = contact + si + sj
+            if (x[i] - x[j]) ** 2 + (y[i] - y[j]) ** 2 < reach * reach:
+                r = out[j] + 1
+        out[i] = r
+    return out
+
+
+def move(
+    space: object,
+    robots: list,
+    behaviour: np.ndarray,
+    move_x: np.ndarray,
+    move_y: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    contact: float,
+) -> None:
+    """One model step of pymunk, in rounds (:func:`rounds`): the movers of a round are dynamic,
+    driven at their planned displacement per step, every other robot kinematic at rest, and
+    Chipmunk resolves the contacts; x, y get where the movers end."""
+    import pymunk
+
+    dynamic, kinematic = pymunk.Body.DYNAMIC, pymunk.Body.KINEMATIC
+    which = rounds(x, y, move_x, move_y, behaviour, contact)
+    dt = 1.0 / SUBSTEPS
+    for r in range(int(which.max()) + 1):
+        movers = np.flatnonzero(which == r)
+        for i in movers:
+            body = robots[i]
+            body.body_type = dynamic
+            body.velocity = (float(move_x[i]), float(move_y[i]))
+        for _ in range(SUBSTEPS):
+            space.step(dt)
+        for i in movers:
+            body = robots[i]
+            x[i], y[i] = body.position
+            body.body_type = kinematic
+            body.velocity = (0.0, 0.0)
+
+
 def simulate_run(
     p: Params,
     bp: bodies.BodyParams,
@@ -63,61 +160,29 @@ def simulate_run(
     rec_heading: np.ndarray | None = None,
 ) -> np.ndarray:
     """One run with pymunk moving the robots; the same tallies as bodies.simulate_run."""
-    pymunk = _pymunk()
+    _pymunk()
     if bp.radius <= 0.0:
         raise ConfigError("key 'physics.engine' = 'chipmunk' needs robots.radius > 0 (bodies)")
     key = np.uint64(run_key(seed, run))  # a Python int from outside Numba: keep it uint64
     s, e = bodies.initial(p, bp, key)
-    space = pymunk.Space()
-    space.gravity = (0.0, 0.0)
-    space.damping = 1.0
-    space.iterations = ITERATIONS
-    space.collision_slop = SLOP * bp.radius
-    dynamic, kinematic = pymunk.Body.DYNAMIC, pymunk.Body.KINEMATIC
-    robots = []
-    for i in range(p.robots):
-        body = pymunk.Body(body_type=dynamic)
-        body.position = (float(s.x[i]), float(s.y[i]))
-        shape = pymunk.Circle(body, bp.radius)
-        shape.mass = 1.0
-        shape.friction = 0.0
-        shape.elasticity = 0.0
-        space.add(body, shape)
-        robots.append(body)
+    space, robots = make_space(bp, s.x, s.y)
     half = 0.5 * p.patch_content.sum()
     steps_to_half = -1.0
     if record:
         _snapshot(s, rec, 0)
         rec[8][0] = s.prey_x
         rec[9][0] = s.prey_y
-        rec_heading[0] = e.heading
+        bodies.heading_angles(e, rec_heading[0])
     x, y, behaviour = s.x, s.y, s.behaviour
-    dt = 1.0 / SUBSTEPS
     before, after = _compiled(p, bp, s, e, key)
     for t in range(p.steps):
         before(p, bp, s, e, key, t)
-        movers = []
-        for i, body in enumerate(robots):
-            if behaviour[i] == GRAZING or behaviour[i] == SHUT_DOWN:
-                if body.body_type != kinematic:
-                    body.body_type = kinematic
-                    body.velocity = (0.0, 0.0)
-                continue
-            if body.body_type != dynamic:
-                body.body_type = dynamic
-            body.velocity = (float(e.move_x[i]), float(e.move_y[i]))
-            movers.append(i)
-        for _ in range(SUBSTEPS):
-            space.step(dt)
-        for i in movers:
-            body = robots[i]
-            x[i], y[i] = body.position
-            body.velocity = (0.0, 0.0)
+        move(space, robots, behaviour, e.move_x, e.move_y, x, y, bp.contact)
         after(p, bp, s, key, t)
         curve[t] = s.tally[T_REMOVED]
         if steps_to_half < 0 and s.tally[T_REMOVED] >= half:
             steps_to_half = t + 1.0
         if record:
             _snapshot(s, rec, t + 1)
-            rec_heading[t + 1] = e.heading
+            bodies.heading_angles(e, rec_heading[t + 1])
     return bodies.tallies(s, steps_to_half)
