@@ -404,7 +404,7 @@ def listen(
     scale = nc / p.field_size
     for i in range(lo, hi):
         b = behaviour[i]
-        if b == GRAZING or b == SHUT_DOWN:
+        if b in (GRAZING, SHUT_DOWN):
             continue
         j = -1
         cx = cell_of(x[i], scale, nc)
@@ -505,7 +505,7 @@ def detect(
     pscale = pc / p.field_size
     for i in range(lo, hi):
         b = behaviour[i]
-        if b == GRAZING or b == SHUT_DOWN:
+        if b in (GRAZING, SHUT_DOWN):
             continue
         xi = x[i]
         yi = y[i]
