@@ -300,3 +300,15 @@ def test_reproduce_takes_two_scenarios_and_body_studies_sweep_body_readings(tmp_
     for r in body:  # every reading of a body study can be placed and run
         for s in ("bodies-a", "bodies-b"):
             resolve(s, "hl", dict(r.overrides))
+
+
+def test_a_body_study_with_sensitivity_passes_the_checks_before_it_runs(tmp_path):
+    """The checks made before anything runs use the body study's readings (they used the point
+    model's, so `reproduce --scenarios bodies-a,bodies-b --sensitivity` exited 2 on the
+    scatter reading that body studies leave out)."""
+    from emoswarm.study.experiment import Study
+    from emoswarm.study.report import check_outputs
+
+    study = Study(scenarios=("bodies-a", "bodies-b"), runs=2)
+    check_outputs(study, tmp_path / "study", False, 2)  # raised ConfigError before the fix
+    assert not (tmp_path / "study").exists()

@@ -19,7 +19,7 @@ from emoswarm.cli.common import (
 )
 from emoswarm.config import ConfigError
 from emoswarm.outdir import claim
-from emoswarm.study.experiment import READINGS, Study
+from emoswarm.study.experiment import Study, readings_for
 
 
 @click.command()
@@ -120,7 +120,7 @@ def _kept(out: Path, study: Study, sensitivity: bool) -> str:
     text = f"Kept {_cells_done(out)} of {len(study.cells())} cells in {out / 'cells'}/"
     if sensitivity and (out / "sensitivity").is_dir():
         done = sum(_cells_done(d) for d in (out / "sensitivity").iterdir() if d.is_dir())
-        total = len(READINGS) * len(study.cells())
+        total = len(readings_for(study)) * len(study.cells())
         text += f", and {done} of {total} sensitivity cells in {out / 'sensitivity'}/"
     return text + "."
 

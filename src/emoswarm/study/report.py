@@ -29,7 +29,6 @@ from emoswarm.store import read_table, write_table, write_text
 from emoswarm.study import plots
 from emoswarm.study.claims import CLAIMS, ClaimResult, claims_frame, evaluate_claims
 from emoswarm.study.experiment import (
-    READINGS,
     Reading,
     Study,
     StudyResult,
@@ -372,9 +371,11 @@ def check_outputs(
     out: Path,
     force: bool,
     sensitivity_runs: int | None,
-    readings: Sequence[Reading] = READINGS,
+    readings: Sequence[Reading] | None = None,
 ) -> None:
-    """Every refusal before anything is computed or written."""
+    """Every refusal before anything is computed or written (``readings``: those the
+    sensitivity part runs, by default :func:`readings_for` the study)."""
+    readings = readings_for(study) if readings is None else readings
     check_distinct([resolve_heuristic(h) for h in study.heuristics], study.heuristics)
     for scenario, heuristic in study.cells():
         study.cell_params(scenario, heuristic)
