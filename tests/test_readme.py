@@ -42,7 +42,7 @@ BIN = Path(sys.executable).parent
 #: Lines that are not run, and why: (regular expression on the command, reason).
 NOT_RUN: tuple[tuple[str, str], ...] = (
     (r"^make test\b", "this test runs inside `make test`"),
-    (r"^make bench\b", "about 7 minutes; the lead measures the benchmarks on a quiet machine"),
+    (r"^make bench\b", "about 20 minutes; the lead measures the benchmarks on a quiet machine"),
     (r"^make (install|clean|format)\b", "changes the checkout's .venv or files, not the folder"),
     (r"--scheduler\b", "needs a running Dask cluster (dask scheduler / SLURM)"),
     (r"\bbig\.toml\b", "a placeholder for the reader's own large sweep, on a cluster"),
