@@ -3,7 +3,7 @@
 What ExclusiveStorage writes is read back by Optuna's own RDBStorage, field by field, for
 every kind of change a study sees (hypothesis draws the sequences), and its times also away
 from UTC; the same sampler seed asks the same trials through it as through Optuna's RDB
-storage alone; a second writer, or a trial changed behind its back, is caught; and the search
+storage alone; only SQLite is taken; a second writer, or a trial changed behind its back, is caught; and the search
 loop has each trial in the database before its runs are submitted.
 """
 
@@ -16,6 +16,7 @@ import tomllib
 import warnings
 from datetime import datetime
 from pathlib import Path
+from types import SimpleNamespace
 
 import optuna
 import pytest
@@ -244,6 +245,14 @@ def test_the_same_sampler_seed_asks_the_same_trials_as_optunas_rdb_storage(tmp_p
     study = optuna.load_study(study_name="b", storage=storage, sampler=sampler())
     assert _ask_tell(study, storage.flush) == want
     assert [t.params for t in stored(tmp_path / "b.db", "b")] == want
+
+
+def test_only_an_sqlite_backend_is_taken():
+    # The flush runs its statements on the SQLite connection itself (the folder's study.db);
+    # a server is used through Optuna's own RDB storage.
+    server = SimpleNamespace(engine=SimpleNamespace(dialect=SimpleNamespace(name="postgresql")))
+    with pytest.raises(ValueError, match="SQLite only, not postgresql"):
+        ExclusiveStorage(server, "s")
 
 
 def test_a_second_writer_is_caught(tmp_path):

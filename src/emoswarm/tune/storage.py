@@ -12,7 +12,12 @@ study's trials, which Optuna's ``ask`` and ``tell`` use as they would any storag
 which trials changed, and :meth:`ExclusiveStorage.flush` writes them to the database in one
 transaction, through Optuna's own table models (``optuna.storages._rdb.models``): the rows of a
 new trial are inserted, and of a changed one the trial's row and the parameters, values and
-attributes that differ from what was last written. The loop flushes after each ``ask`` (before
+attributes that differ from what was last written. The statements are compiled once by
+SQLAlchemy from those models and run on the SQLite connection itself (``_Statement``), with
+each value converted by SQLAlchemy's own bind processor of its column: through
+``Connection.execute`` SQLAlchemy's work per statement was most of a flush (0.8 against 0.4 ms
+of CPU per trial, alone; benchmarks/RESULTS.md). SQLite only: the folder's own storage is an
+SQLite file, and a shared server is used through Optuna's RDB storage. The loop flushes after each ``ask`` (before
 the trial's runs are submitted) and after each ``tell``, so the database holds every trial that
 runs and every result told, as when Optuna wrote each change itself: a killed client leaves its
 trials in flight RUNNING and loses nothing told. Study attributes are written at once. The
@@ -48,7 +53,12 @@ class ExclusiveStorage(InMemoryStorage):
 
     def __init__(self, backend: RDBStorage, study_name: str) -> None:
         super().__init__()
+        if backend.engine.dialect.name != "sqlite":
+            raise ValueError(
+                f"ExclusiveStorage writes to SQLite only, not {backend.engine.dialect.name}"
+            )
         self._backend = backend
+        self._sql = _statements(backend.engine.dialect)
         self._backend_study = backend.get_study_id_from_name(study_name)
         self._study = super().create_new_study(
             backend.get_study_directions(self._backend_study), study_name
@@ -144,54 +154,94 @@ class ExclusiveStorage(InMemoryStorage):
         written: dict[int, dict[str, Any]] = {}
         gone: dict[str, list[tuple[int, Any]]] = {name: [] for name in _TABLES}
         new: dict[str, list[dict[str, Any]]] = {name: [] for name in _TABLES}
+        sql = self._sql
         with self._backend.engine.begin() as conn:
+            cur = conn.connection.dbapi_connection.cursor()
             for tid in self._dirty:
                 t = super().get_trial(tid)
                 now = written[tid] = _rows(t)
                 before = self._written.get(tid)
                 if before is None:
-                    bid = ids[tid] = self._insert_trial(conn, t, now["trial"])
+                    bid = ids[tid] = self._insert_trial(cur, t, now["trial"])
                     before = {name: {} for name in _TABLES}
                 else:
                     bid = self._ids[tid]
                     if before["trial"] != now["trial"]:
-                        self._update_trial(conn, t, bid, before["trial"]["state"], now["trial"])
+                        self._update_trial(cur, t, bid, before["trial"]["state"], now["trial"])
                 for name in _TABLES:
                     old, rows = before[name], now[name]
                     changed = [k for k, row in rows.items() if old.get(k) != row]
                     gone[name] += [(bid, k) for k in old if k not in rows or k in changed]
                     new[name] += [{"trial_id": bid, **rows[k]} for k in changed]
-            for name, (table, _) in _TABLES.items():
+            for name in _TABLES:
                 if gone[name]:
                     rows = [{"b_trial_id": b, "b_key": k} for b, k in gone[name]]
-                    conn.execute(_SQL[f"delete {name}"], rows)
+                    sql[f"delete {name}"].run(cur, rows)
                 if new[name]:
-                    conn.execute(table.insert(), new[name])
+                    sql[f"insert {name}"].run(cur, new[name])
         self._ids |= ids
         self._written |= written
         self._dirty = {}
 
     def _update_trial(
-        self, conn: Any, t: FrozenTrial, bid: int, was: TrialState, columns: dict[str, Any]
+        self, cur: Any, t: FrozenTrial, bid: int, was: TrialState, columns: dict[str, Any]
     ) -> None:
         # Only from the state last written: a trial changed behind this storage's back (say,
         # failed from optuna-dashboard) is refused, as Optuna refuses to update a finished one.
-        res = conn.execute(_SQL["update"], {"b_trial_id": bid, "b_state": was, **columns})
-        if res.rowcount != 1:
+        self._sql["update"].run(cur, [{"b_trial_id": bid, "b_state": was, **columns}])
+        if cur.rowcount != 1:
             raise RuntimeError(
                 f"trial {t.number} was changed in the database by another process (it is no "
                 f"longer {was.name} there)"
             )
 
-    def _insert_trial(self, conn: Any, t: FrozenTrial, columns: dict[str, Any]) -> int:
-        stored = conn.execute(_SQL["count"], {"b_study_id": self._backend_study}).scalar_one()
+    def _insert_trial(self, cur: Any, t: FrozenTrial, columns: dict[str, Any]) -> int:
+        self._sql["count"].run(cur, [{"b_study_id": self._backend_study}])
+        (stored,) = cur.fetchone()
         if stored != t.number:
             raise RuntimeError(
                 f"trial {t.number} would be stored as number {stored}: another process "
                 "writes to this study"
             )
         values = {"number": t.number, "study_id": self._backend_study, **columns}
-        return int(conn.execute(_TRIALS.insert(), values).inserted_primary_key[0])
+        self._sql["insert trial"].run(cur, [values])
+        return int(cur.lastrowid)
+
+
+class _Statement:
+    """One of the flush's statements as the DB-API driver runs it: SQL compiled once by
+    SQLAlchemy for the backend's dialect with named parameters, and for each parameter the
+    conversion SQLAlchemy applies to its column's values (its bind processor: a trial state
+    to its name, a datetime to SQLite's text). Through ``Connection.execute`` each statement
+    cost some 0.1 ms of SQLAlchemy's own work, most of a flush (benchmarks/RESULTS.md)."""
+
+    def __init__(
+        self,
+        stmt: Any,
+        table: Any,
+        dialect: Any,
+        columns: list[str] | None = None,
+        key: Any = None,
+    ) -> None:
+        named = type(dialect)(paramstyle="named")
+        compiled = stmt.compile(dialect=named, column_keys=columns)
+        self.sql = str(compiled)
+        self.convert: dict[str, Any] = {}
+        for name in compiled.binds:
+            # b_<column> compares with a column; b_key with the child table's key column
+            column = key if name == "b_key" else table.c[name.removeprefix("b_")]
+            process = column.type.dialect_impl(dialect).bind_processor(dialect)
+            if process is not None:
+                self.convert[name] = process
+
+    def run(self, cur: Any, rows: list[dict[str, Any]]) -> None:
+        conv = self.convert
+        if conv:
+            rows = [{k: conv[k](v) if k in conv else v for k, v in row.items()} for row in rows]
+        if len(rows) == 1:
+            cur.execute(self.sql, rows[0])
+        else:
+            cur.executemany(self.sql, rows)
 
 
 # The tables of Optuna's RDB schema (the storage checks the database's schema version when it
@@ -208,23 +258,50 @@ _TABLES = {  # a trial's child rows: table and the column that tells a trial's r
     )
 }
 
-_SQL = {  # the statements, built once (SQLAlchemy caches their compiled form)
-    "count": select(func.count(_TRIALS.c.trial_id)).where(
-        _TRIALS.c.study_id == bindparam("b_study_id")
-    ),
-    "update": _TRIALS.update()
-    .where(_TRIALS.c.trial_id == bindparam("b_trial_id"), _TRIALS.c.state == bindparam("b_state"))
-    .values(
-        state=bindparam("state"),
-        datetime_start=bindparam("datetime_start"),
-        datetime_complete=bindparam("datetime_complete"),
-    ),
-} | {
-    f"delete {name}": table.delete().where(
-        and_(table.c.trial_id == bindparam("b_trial_id"), key == bindparam("b_key"))
-    )
-    for name, (table, key) in _TABLES.items()
-}
+
+def _statements(dialect: Any) -> dict[str, _Statement]:
+    """The flush's statements for ``dialect`` (compiled once per storage)."""
+    out = {
+        "count": _Statement(
+            select(func.count(_TRIALS.c.trial_id)).where(
+                _TRIALS.c.study_id == bindparam("b_study_id")
+            ),
+            _TRIALS,
+            dialect,
+        ),
+        "update": _Statement(
+            _TRIALS.update()
+            .where(
+                _TRIALS.c.trial_id == bindparam("b_trial_id"),
+                _TRIALS.c.state == bindparam("b_state"),
+            )
+            .values(
+                state=bindparam("state"),
+                datetime_start=bindparam("datetime_start"),
+                datetime_complete=bindparam("datetime_complete"),
+            ),
+            _TRIALS,
+            dialect,
+        ),
+        "insert trial": _Statement(
+            _TRIALS.insert(),
+            _TRIALS,
+            dialect,
+            ["number", "study_id", "state", "datetime_start", "datetime_complete"],
+        ),
+    }
+    for name, (table, key) in _TABLES.items():
+        out[f"delete {name}"] = _Statement(
+            table.delete().where(
+                and_(table.c.trial_id == bindparam("b_trial_id"), key == bindparam("b_key"))
+            ),
+            table,
+            dialect,
+            key=key,
+        )
+        columns = [c.name for c in table.columns if not c.primary_key]
+        out[f"insert {name}"] = _Statement(table.insert(), table, dialect, columns)
+    return out
 
 
 # The trial model's attributes behind its time columns: Optuna's model converts a FrozenTrial's
