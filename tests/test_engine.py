@@ -389,9 +389,16 @@ def test_the_step_callers_are_generated_from_the_stages_parameters():
     for stage in kernel.STEP:
         call = kernel._call(stage, "0", "n")
         # step, simulate_run, record_run, and swarm_step unless it splits the stage in chunks
-        assert kernel.GENERATED.count(call) == (3 if stage in kernel.PER_ROBOT else 4)
+        # or replaces it (kernel.SWARM)
+        in_swarm = stage not in kernel.PER_ROBOT and stage not in kernel.SWARM
+        assert kernel.GENERATED.count(call) == 3 + in_swarm
+    swarm = kernel.GENERATED.split("def swarm_step")[1]
+    for stage, replacements in kernel.SWARM.items():
+        assert stage.__name__ + "(" not in swarm
+        for r in replacements:
+            assert r.__name__ + "(" in swarm
     for stage in kernel.PER_ROBOT:
-        assert kernel._call(stage, "c * n // chunks", "(c + 1) * n // chunks") in kernel.GENERATED
+        assert kernel._call(stage, "c * n // chunks", "(c + 1) * n // chunks") in swarm
 
     @numba.njit
     def misnamed(p, x, position_x):

@@ -9,7 +9,8 @@ A step is, in this order (MODEL.md, "Timing"):
 2. ``move``: a random heading of length l in random search (``rng.heading``), a straight step
    of length l toward the target in directed search; ``detect``: a robot that now stands on a
    patch with prey left settles there to graze.
-3. ``graze``: settled robots remove up to R_G each, never past their capacity nor past what the
+3. ``mark_grazers`` marks the settled robots that graze serves (not those left on an empty
+   patch); ``graze``: they remove up to R_G each, never past their capacity nor past what the
    patch holds; a full robot shuts down.
 4. ``emotions_and_invites``: hunger falls after grazing and rises otherwise; loneliness falls
    when grazing in company and rises otherwise; both stay in [1, 100]. Then a robot that
@@ -147,7 +148,7 @@ class State(NamedTuple):
     target_x: np.ndarray  # float64[robots], directed-search target
     target_y: np.ndarray
     patch: np.ndarray  # int32[robots], patch being grazed, -1 if none
-    grazed: np.ndarray  # bool[robots], removed prey in this step
+    grazed: np.ndarray  # bool[robots], removed prey in this step (before: mark_grazers)
     inviting: np.ndarray  # bool[robots], broadcasting in this step (heard at the next)
     prey_x: np.ndarray  # float64[patches]
     prey_y: np.ndarray
@@ -166,7 +167,8 @@ class State(NamedTuple):
     invite_items: np.ndarray  # int32[robots]
     invite_near: np.ndarray  # uint8[invite_cells**2]: 1 where the cell or a neighbour has one
     invite_reps: np.ndarray  # int32[robots]: inviters, one per position
-    graze_start: np.ndarray  # int32[patches + 1]: CSR, grazing robots by patch, index order
+    graze_start: np.ndarray  # int32[patches + 1]: CSR, settled robots by patch, index order
+    # (those mark_grazers marked: in settle mode not those on an empty patch)
     graze_items: np.ndarray  # int32[robots]
 
 
@@ -402,7 +404,7 @@ def listen(
     commit = p.commit
     nc = p.invite_cells
     scale = nc / p.field_size
-    for i in range(lo, hi):
+    for i in range(uint64(lo), uint64(hi)):  # unsigned: see ROBOT_LOOPS
         b = behaviour[i]
         if b in (GRAZING, SHUT_DOWN):
             continue
@@ -432,7 +434,7 @@ def listen(
 @njit(inline="always", cache=True, error_model="numpy")
 def lose_signal(p: Params, lo: int, hi: int, behaviour: np.ndarray) -> None:
     """Stage 1 when nobody invited at the previous step: live recruits go back to random search."""
-    for i in range(lo, hi):
+    for i in range(uint64(lo), uint64(hi)):  # unsigned: see ROBOT_LOOPS
         if behaviour[i] == DIRECTED_SEARCH:
             behaviour[i] = RANDOM_SEARCH
 
@@ -459,7 +461,7 @@ def move(
     """
     l = p.step_length
     hk = step_key(key, uint64(t))
-    for i in range(lo, hi):
+    for i in range(uint64(lo), uint64(hi)):  # unsigned: see ROBOT_LOOPS
         b = behaviour[i]
         ux, uy = heading(bits(hk, i, STREAM_HEADING))
         dx = target_x[i] - x[i]
@@ -503,7 +505,7 @@ def detect(
     r2 = p.patch_radius * p.patch_radius
     pc = p.patch_cells
     pscale = pc / p.field_size
-    for i in range(lo, hi):
+    for i in range(uint64(lo), uint64(hi)):  # unsigned: see ROBOT_LOOPS
         b = behaviour[i]
         if b in (GRAZING, SHUT_DOWN):
             continue
@@ -582,11 +584,137 @@ def graze(
     they are served one at a time in a random order (graze.share = "random") or by robot
     index ("index"); otherwise each takes what it asks. Amounts are whole units, so every
     comparison and difference here is exact.
+
+    With graze.on_exhausted = "settle", a robot settled on an empty patch is not served: it
+    stays there for good and never grazes, invites or keeps anyone company (only robots that
+    grazed this step do), and no patch refills. Late in a run most settled robots are such
+    (70 % of the robots of a 1e6 swarm at step 1000), and the lists of a step walked them all.
     """
+    settle = not p.exhausted_search
     rate = p.graze_rate
     capacity = p.capacity
     start, items = graze_start, graze_items
-    _sort_grazers(rate, capacity, behaviour, load, patch, grazed, demand, start, items)
+    _clear_lists(demand, start)
+    for i in range(behaviour.shape[0]):
+        grazed[i] = False
+        if behaviour[i] == GRAZING:
+            k = patch[i]
+            if settle and prey_left[k] <= 0.0:
+                continue
+            demand[k] += min(rate, capacity - load[i])
+            start[k + 1] += 1
+    _prefix(start)
+    for i in range(behaviour.shape[0]):
+        if behaviour[i] == GRAZING:
+            k = patch[i]
+            if settle and prey_left[k] <= 0.0:
+                continue
+            items[start[k]] = i
+            start[k] += 1
+    _shift(start)
+    _serve(p, key, t, behaviour, load, grazed, patch, prey_left, demand, tally, start, items)
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def mark_grazers(
+    p: Params,
+    lo: int,
+    hi: int,
+    behaviour: np.ndarray,
+    patch: np.ndarray,
+    prey_left: np.ndarray,
+    grazed: np.ndarray,
+) -> None:
+    """swarm_step's stage 3a for robots lo..hi-1 (over the threads): mark in ``grazed`` the
+    settled robots that graze serves, for graze_marked."""
+    settle = not p.exhausted_search
+    for i in range(uint64(lo), uint64(hi)):  # unsigned: see ROBOT_LOOPS
+        if behaviour[i] == GRAZING:
+            grazed[i] = not settle or prey_left[patch[i]] > 0.0
+        else:
+            grazed[i] = False
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def graze_marked(
+    p: Params,
+    key: uint64,
+    t: int,
+    behaviour: np.ndarray,
+    load: np.ndarray,
+    grazed: np.ndarray,
+    patch: np.ndarray,
+    prey_left: np.ndarray,
+    demand: np.ndarray,
+    tally: np.ndarray,
+    graze_start: np.ndarray,
+    graze_items: np.ndarray,
+) -> None:
+    """swarm_step's stage 3b: graze for the robots that mark_grazers marked in ``grazed``
+    (the same lists and service as graze; the marks are cleared)."""
+    rate = p.graze_rate
+    capacity = p.capacity
+    start, items = graze_start, graze_items
+    _clear_lists(demand, start)
+    for i in range(grazed.shape[0]):
+        if grazed[i]:
+            k = patch[i]
+            demand[k] += min(rate, capacity - load[i])
+            start[k + 1] += 1
+    _prefix(start)
+    for i in range(grazed.shape[0]):
+        if grazed[i]:
+            grazed[i] = False
+            k = patch[i]
+            items[start[k]] = i
+            start[k] += 1
+    _shift(start)
+    _serve(p, key, t, behaviour, load, grazed, patch, prey_left, demand, tally, start, items)
+
+
+@njit(inline="always", cache=True)
+def _clear_lists(demand: np.ndarray, start: np.ndarray) -> None:
+    for k in range(demand.shape[0]):
+        demand[k] = 0.0
+    for k in range(start.shape[0]):
+        start[k] = 0
+
+
+@njit(inline="always", cache=True)
+def _prefix(start: np.ndarray) -> None:
+    """Counts (in start[k + 1]) to the cursors of a counting sort (start[k])."""
+    for k in range(start.shape[0] - 2):
+        start[k + 1] += start[k]
+
+
+@njit(inline="always", cache=True)
+def _shift(start: np.ndarray) -> None:
+    """The cursors, run through their cells, back to the cells' starts."""
+    for k in range(start.shape[0] - 1, 0, -1):
+        start[k] = start[k - 1]
+    start[0] = 0
+
+
+@njit(inline="always", cache=True)
+def _serve(
+    p: Params,
+    key: uint64,
+    t: int,
+    behaviour: np.ndarray,
+    load: np.ndarray,
+    grazed: np.ndarray,
+    patch: np.ndarray,
+    prey_left: np.ndarray,
+    demand: np.ndarray,
+    tally: np.ndarray,
+    start: np.ndarray,
+    items: np.ndarray,
+) -> None:
+    """Serve the lists patch by patch (demand[k]: what patch k's robots ask), then shut down
+    the full robots (and, with graze.on_exhausted = "search", send a robot of an empty patch
+    that got nothing back to random search)."""
+    rate = p.graze_rate
+    capacity = p.capacity
     for k in range(prey_left.shape[0]):
         if start[k + 1] == start[k] or prey_left[k] <= 0.0:
             continue  # nobody here, or nothing left for those who settled
@@ -601,7 +729,7 @@ def graze(
                 if want > 0.0:
                     _take(load, grazed, prey_left, tally, i, k, want)
     exhausted_search = p.exhausted_search
-    for q in range(start[start.shape[0] - 1]):  # the grazing robots (the lists hold them all)
+    for q in range(start[start.shape[0] - 1]):  # the robots served (the lists hold them all)
         i = items[q]
         if load[i] >= capacity:
             behaviour[i] = SHUT_DOWN
@@ -609,43 +737,6 @@ def graze(
         elif exhausted_search and not grazed[i] and prey_left[patch[i]] <= 0.0:
             behaviour[i] = RANDOM_SEARCH
             patch[i] = -1
-
-
-@njit(inline="always", cache=True)
-def _sort_grazers(
-    rate: float,
-    capacity: float,
-    behaviour: np.ndarray,
-    load: np.ndarray,
-    patch: np.ndarray,
-    grazed: np.ndarray,
-    demand: np.ndarray,
-    start: np.ndarray,
-    items: np.ndarray,
-) -> None:
-    """Grazing robots by patch (CSR start/items, index order), and what each patch is asked."""
-    patches = demand.shape[0]
-    for k in range(patches):
-        demand[k] = 0.0
-    for k in range(patches + 1):
-        start[k] = 0
-    robots = behaviour.shape[0]
-    for i in range(robots):
-        grazed[i] = False
-        if behaviour[i] == GRAZING:
-            k = patch[i]
-            demand[k] += min(rate, capacity - load[i])
-            start[k + 1] += 1
-    for k in range(patches):
-        start[k + 1] += start[k]
-    for i in range(robots):
-        if behaviour[i] == GRAZING:
-            k = patch[i]
-            items[start[k]] = i
-            start[k] += 1
-    for k in range(patches, 0, -1):
-        start[k] = start[k - 1]
-    start[0] = 0
 
 
 @njit(inline="always", cache=True)
@@ -755,7 +846,7 @@ def emotions_and_invites(
     l_up, l_down = p.loneliness_up, p.loneliness_down
     mask = p.invite_mask
     high, h_thr, l_thr = p.boundary_high, p.hunger_threshold, p.loneliness_threshold
-    for i in range(lo, hi):
+    for i in range(uint64(lo), uint64(hi)):  # unsigned: see ROBOT_LOOPS
         b = behaviour[i]
         if b == SHUT_DOWN:
             inviting[i] = False
@@ -802,7 +893,7 @@ def _in_company(
         m = near_items[a]
         for q in range(graze_start[m], graze_start[m + 1]):
             j = graze_items[q]
-            if j != i and grazed[j]:
+            if uint64(j) != i and grazed[j]:
                 dx = x[j] - x[i]
                 dy = y[j] - y[i]
                 if dx * dx + dy * dy <= c2:
@@ -888,7 +979,12 @@ STEP = (
 )
 #: Stages in which robot i writes only its own entries and reads only entries that the stage
 #: does not write: swarm_step splits them over the threads in chunks of robots.
-PER_ROBOT = (listen, lose_signal, move, detect, emotions_and_invites)
+PER_ROBOT = (listen, lose_signal, move, detect, mark_grazers, emotions_and_invites)
+#: Stages that swarm_step replaces by others: graze's marking of the robots it serves is a
+#: pass over every robot (most of graze at 1e6 robots), which mark_grazers does in chunks over
+#: the threads. (In step the marking stays inside graze: as a stage of its own it brought
+#: Numba's reference counts of the arrays back into every step, 48 -> 275 ns fixed cost.)
+SWARM = {graze: (mark_grazers, graze_marked)}
 #: Stages that run only when a condition holds, tested by the caller: a stage that returns
 #: early keeps Numba's references to its arrays, an atomic operation each, in every step.
 WHEN = {
@@ -919,7 +1015,8 @@ def _call(stage, lo: str, hi: str) -> str:
 def _lines(indent: str, parallel: bool) -> str:
     """The stages of one step as source lines (PER_ROBOT stages in chunks when parallel)."""
     out = ""
-    for st in STEP:
+    stages = [r for st in STEP for r in (SWARM.get(st, (st,)) if parallel else (st,))]
+    for st in stages:
         pad = indent
         if st in WHEN:
             out += f"{pad}if {WHEN[st]}:\n"
@@ -979,10 +1076,8 @@ def _generate() -> str:
         + "\n\n"
         "def swarm_step(p, s, key, t, chunks):\n"
         '    """One time step of one big swarm: the PER_ROBOT stages split in chunks over the\n'
-        '    threads, the others sequential; the same result as step."""\n'
-        + unpack
-        + "    n = p.robots\n"
-        + par
+        "    threads, the others sequential (SWARM: graze as mark_grazers and graze_marked); the\n"
+        '    same result as step."""\n' + unpack + "    n = p.robots\n" + par
     )
 
 
