@@ -480,7 +480,15 @@ WHERE_THE_TIME_GOES = [
     "things keep those few: a byte per cell of the inviters' grid marks the cells near an "
     "inviter, so that a robot far from every inviter skips the scan of nine cells, and the "
     "patches' centres are stored beside their cell lists, so that detection reads the "
-    "content of a patch only when the robot is within its radius.",
+    "content of a patch only when the robot is within its radius. Late in a 1e6 run most "
+    "robots (70 % at step 1000) sit settled on patches they emptied (graze.on_exhausted = "
+    "'settle'): graze's lists leave them out, and in swarm_step the pass that finds the robots "
+    "graze serves runs over the threads (kernel.SWARM: mark_grazers, graze_marked); graze was "
+    "10-12 ns of a 40-44 ns robot-step there, sequential, and is 3 now. The stages' robot "
+    "loops run on an unsigned index: with a signed one Numba checks every index for a negative "
+    "value, which LLVM removes only where the loop starts at a literal 0, so that in "
+    "swarm_step's chunks the move lost its vector code (6.5 ns per robot on two threads, 2.3 "
+    "with the unsigned index).",
     "",
 ]
 

@@ -321,6 +321,15 @@ def initial_state(p: Params, key: uint64) -> State:
 # Whatever a stage calls with arrays is inline="always": a call of a compiled function with
 # arrays makes the caller take and drop a reference to each (graze kept 12 such pairs per
 # step, half the fixed cost of a step, until its helpers were inlined).
+#
+# ROBOT_LOOPS: a stage's loop over its robots runs on an unsigned index,
+# ``range(uint64(lo), uint64(hi))``. Numba gives every array access with a signed index a
+# branch for negative indices (counted from the end); with lo = 0 written in the caller LLVM
+# drops it, but in swarm_step's chunks lo is a variable and the branch stayed, which kept the
+# move from compiling to vector instructions (10.8 against 4.1 ns per robot on one thread,
+# 6.5 on two; with the unsigned index 2.3 on two). A robot index compared with a signed one
+# is converted first (``uint64(j) != i``): Numba compares a signed with an unsigned integer
+# as floats.
 
 
 @njit(inline="always", cache=True, error_model="numpy")
