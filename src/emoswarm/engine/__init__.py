@@ -36,9 +36,10 @@ __all__ = [
 # of the area they can reach (Feder 1980; Hinrichsen, Feder and Jossang 1986); below this
 # share a layout is placed in a few attempts per patch, above it rejection may never finish.
 MAX_PATCH_COVER = 0.45
-# From this many robots per run on, a batch of few runs is parallel over robots, not runs.
-# (On a busy machine the threads' barriers, three per step, cost more than they save;
-# benchmarks/RESULTS.md.)
+# From this many robots per run on, a batch of few runs is parallel over robots, not runs
+# (kernel.swarm_step: 1.9 times the one-thread speed at 1e6 robots on two cores in make
+# bench, benchmarks/RESULTS.md; a step waits at five barriers, which small swarms, run one per
+# thread, never pay).
 SWARM_ROBOTS = 200_000
 # Cells per axis of any grid, at most (the CSR index of a grid holds cells**2 + 1 int32).
 MAX_CELLS = 2048
