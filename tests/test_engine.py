@@ -382,6 +382,22 @@ def test_kernel_is_cached_tells_a_cold_cache_from_a_warm_one(tmp_path):
     assert cold.stdout.split() == ["False", "False"], cold.stderr
 
 
+def test_a_key_from_python_as_a_plain_int_gives_the_runs_draws():
+    """A run key handed over as a Python int (Numba would type it int64) draws as the uint64."""
+    from emoswarm.engine import kernel
+
+    p = engine.make_params(load_scenario("paper-a"), BUILTIN["hl"])
+    key = int(run_key(0, 0))
+    assert key < 2**63  # typed int64 by Numba
+    plain, typed = kernel.initial_state(p, key), kernel.initial_state(p, np.uint64(key))
+    assert np.array_equal(plain.prey_x, typed.prey_x)
+    for t in range(20):
+        kernel.step(p, plain, key, t)
+        kernel.step(p, typed, np.uint64(key), t)
+    for name, a, b in zip(plain._fields, plain, typed, strict=True):
+        assert np.array_equal(a, b), name
+
+
 def test_the_step_callers_are_generated_from_the_stages_parameters():
     """Each stage is called once per step with the State fields its parameters name."""
     from emoswarm.engine import kernel

@@ -272,7 +272,11 @@ def release(p: Params, key: uint64) -> tuple[np.ndarray, np.ndarray]:
 
 @njit(cache=True)
 def initial_state(p: Params, key: uint64) -> State:
-    """A run's state at release: prey placed, robots at their release points, indices built."""
+    """A run's state at release: prey placed, robots at their release points, indices built.
+
+    ``key`` is a run's uint64 key (``run_key``); a plain int from Python is taken as its 64
+    bits (KEY_BITS)."""
+    key = uint64(key)
     n = p.robots
     k = p.patch_content.shape[0]
     prey_x, prey_y = place_prey(p, key)
@@ -1004,6 +1008,12 @@ WHEN = {
 }
 
 
+# KEY_BITS: the functions that Python may call with a run's key (initial_state, step,
+# swarm_step) take it as uint64 first. Numba types a Python int below 2**63 as int64, and the
+# hash computed on an int64 key gave other, wrong draws without an error (prey centres only in
+# the left half of the field); np.uint64(run_key(...)) was the caller's burden until then
+# (engine/chipmunk.py, the tests).
+
 #: Parameters a stage may take besides State fields (``lo``, ``hi``: its robots).
 STAGE_ARGUMENTS = ("p", "key", "t", "lo", "hi")
 
@@ -1074,7 +1084,8 @@ def _generate() -> str:
     par = _lines("    ", parallel=True)
     return (
         "def step(p, s, key, t):\n"
-        '    """One time step t (0-based) of one run, in place."""\n'
+        '    """One time step t (0-based) of one run, in place (key: see KEY_BITS)."""\n'
+        "    key = uint64(key)\n"
         + unpack
         + "    n = p.robots\n"
         + one
@@ -1086,7 +1097,8 @@ def _generate() -> str:
         "def swarm_step(p, s, key, t, chunks):\n"
         '    """One time step of one big swarm: the PER_ROBOT stages split in chunks over the\n'
         "    threads, the others sequential (SWARM: graze as mark_grazers and graze_marked); the\n"
-        '    same result as step."""\n' + unpack + "    n = p.robots\n" + par
+        '    same result as step."""\n'
+        "    key = uint64(key)\n" + unpack + "    n = p.robots\n" + par
     )
 
 
