@@ -9,12 +9,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import pwd
 import shutil
 import signal
 import socket
+import sqlite3
 import subprocess
 import sys
 import time
@@ -135,21 +137,26 @@ def _start(path: Path, out: Path, address: str, log: Path, *extra: str) -> subpr
         return subprocess.Popen([str(c) for c in [*cmd, *extra]], stdout=fh, stderr=fh)
 
 
-def _complete(url: str, name: str, out: Path | None = None) -> int:
-    if out is not None and not (out / "tune.toml").is_file():
+def _complete_now(out: Path) -> int:
+    """Complete trials in ``out/study.db``, read straight from its table: a poll in about a
+    millisecond (opening Optuna's storage takes some 0.4 s, in which this search's 8-run
+    trials, about 10 ms each, could all finish: the kill then came after the last)."""
+    if not (out / "tune.toml").is_file():
         return 0  # the client has not opened its study yet: do not create the file before it
     try:
-        s = optuna.load_study(study_name=name, storage=url)
-    except KeyError:
-        return 0
-    return sum(t.state.name == "COMPLETE" for t in s.get_trials(deepcopy=False))
+        with contextlib.closing(
+            sqlite3.connect(f"file:{out / 'study.db'}?mode=ro", uri=True, timeout=5)
+        ) as con:
+            return con.execute("SELECT count(*) FROM trials WHERE state = 'COMPLETE'").fetchone()[0]
+    except sqlite3.OperationalError:
+        return 0  # no file or no table yet
 
 
 def test_client_sigkilled_mid_search_resumes(cluster, tmp_path):
     address, _ = cluster
     # Enough trials that the kill lands mid-search however fast the engine is (a trial here is
-    # well under a second; 14 of them could all finish before the kill arrived).
-    total = 60
+    # some 10 ms; 60 of them once all finished between two polls of Optuna's storage).
+    total = 200
     path, plan = _plan(tmp_path, trials=total, steps=1500)
     out = tmp_path / "out"
     log = tmp_path / "client.log"
@@ -157,7 +164,7 @@ def test_client_sigkilled_mid_search_resumes(cluster, tmp_path):
     proc = _start(path, out, address, log, "--no-heldout")
     try:
         deadline = time.monotonic() + 300
-        while _complete(url, plan.study_name, out) < 4:
+        while _complete_now(out) < 4:
             assert proc.poll() is None, log.read_text()
             assert time.monotonic() < deadline
             time.sleep(0.05)
