@@ -9,9 +9,9 @@ A step is, in this order (MODEL.md, "Timing"):
 2. ``move``: a random heading of length l in random search (``rng.heading``), a straight step
    of length l toward the target in directed search; ``detect``: a robot that now stands on a
    patch with prey left settles there to graze.
-3. ``mark_grazers`` marks the settled robots that graze serves (not those left on an empty
-   patch); ``graze``: they remove up to R_G each, never past their capacity nor past what the
-   patch holds; a full robot shuts down.
+3. ``graze``: settled robots (in settle mode not those left on an empty patch) remove up to
+   R_G each, never past their capacity nor past what the patch holds; a full robot shuts
+   down. (swarm_step runs it as ``mark_grazers``, over the threads, and ``graze_marked``.)
 4. ``emotions_and_invites``: hunger falls after grazing and rises otherwise; loneliness falls
    when grazing in company and rises otherwise; both stay in [1, 100]. Then a robot that
    grazed this step invites when its emotional state is one of its heuristic's; the invite is
@@ -148,7 +148,7 @@ class State(NamedTuple):
     target_x: np.ndarray  # float64[robots], directed-search target
     target_y: np.ndarray
     patch: np.ndarray  # int32[robots], patch being grazed, -1 if none
-    grazed: np.ndarray  # bool[robots], removed prey in this step (before: mark_grazers)
+    grazed: np.ndarray  # bool[robots], removed prey in this step (and scratch in swarm_step)
     inviting: np.ndarray  # bool[robots], broadcasting in this step (heard at the next)
     prey_x: np.ndarray  # float64[patches]
     prey_y: np.ndarray
@@ -167,8 +167,8 @@ class State(NamedTuple):
     invite_items: np.ndarray  # int32[robots]
     invite_near: np.ndarray  # uint8[invite_cells**2]: 1 where the cell or a neighbour has one
     invite_reps: np.ndarray  # int32[robots]: inviters, one per position
-    graze_start: np.ndarray  # int32[patches + 1]: CSR, settled robots by patch, index order
-    # (those mark_grazers marked: in settle mode not those on an empty patch)
+    graze_start: np.ndarray  # int32[patches + 1]: CSR, the robots graze served, by patch, in
+    # index order (settled ones; in settle mode not those on an empty patch)
     graze_items: np.ndarray  # int32[robots]
 
 
@@ -696,7 +696,7 @@ def _clear_lists(demand: np.ndarray, start: np.ndarray) -> None:
 @njit(inline="always", cache=True)
 def _prefix(start: np.ndarray) -> None:
     """Counts (in start[k + 1]) to the cursors of a counting sort (start[k])."""
-    for k in range(start.shape[0] - 2):
+    for k in range(start.shape[0] - 1):
         start[k + 1] += start[k]
 
 
