@@ -85,6 +85,7 @@ from emoswarm.engine.rng import (
     mix64,
     run_key,
     step_key,
+    turn,
     uniform,
 )
 from emoswarm.engine.rng import heading as unit_heading
@@ -106,6 +107,12 @@ MAX_SCATTER_COVER = 0.35
 #: least 64: a query's 9 buckets then rarely hold robots of other cells), and never more than
 #: this.
 MAX_BODY_CELLS = 1 << 22
+#: Rows of the body grid are hashed, columns are not: the cells (gx - 1 .. gx + 1, gy) are three
+#: consecutive buckets, so a query reads three ranges of the bucket lists, not nine.
+ROW_HASH = 0x9E3779B1
+#: The bodies near each searching robot are listed once per step (plan), for at most this many
+#: per robot on average; a robot whose list does not fit is served from the grid instead.
+CLOSE_PER_ROBOT = 16
 _TO_UNIT = 1.0 / 9007199254740992.0
 
 
@@ -116,6 +123,7 @@ class BodyParams(NamedTuple):
     contact: float  # centre distance at which a sweep stops: 2 r (1 + CONTACT_MARGIN)
     max_turn: float
     turn_free: bool  # max_turn >= pi: any heading, the paper's walk
+    turn_halvings: int  # max_turn <= pi/4 * 2**turn_halvings (rng.turn: no libm per step)
     turn_cos: float  # cos and sin of max_turn (directed search turns by it)
     turn_sin: float
     avoid_cos: float  # cos and sin of the avoidance turn, min(max_turn, pi / 2)
@@ -129,6 +137,7 @@ class BodyParams(NamedTuple):
     grid_on: bool  # bodies or avoidance: the robots are binned every step
     reach: float  # the body grid's cell edge is at least this
     cells: int  # buckets of the body grid's hash table (a power of two)
+    close2: float  # squared distance (at the step's start) within which plan lists a body
 
 
 # --------------------------------------------------------------------------- set-up (Python)
@@ -221,6 +230,11 @@ def check_bodies(config: Config) -> None:
             )
 
 
+def _halvings(max_turn: float) -> int:
+    """How often rng.turn halves a turn of at most max_turn to bring it within pi/4."""
+    return 0 if max_turn <= 0.25 * math.pi else 1 if max_turn <= 0.5 * math.pi else 2
+
+
 def make_body_params(config: Config, p: Params) -> tuple[Params, BodyParams]:
     """The body model's parameters, and the kernel's with the inviters' grid widened for noise."""
     check_bodies(config)
@@ -246,6 +260,7 @@ def make_body_params(config: Config, p: Params) -> tuple[Params, BodyParams]:
         contact=2.0 * r * (1.0 + CONTACT_MARGIN),
         max_turn=float(config.robots.max_turn),
         turn_free=float(config.robots.max_turn) >= math.pi,
+        turn_halvings=_halvings(float(config.robots.max_turn)),
         turn_cos=math.cos(float(config.robots.max_turn)),
         turn_sin=math.sin(float(config.robots.max_turn)),
         avoid_cos=math.cos(min(float(config.robots.max_turn), 0.5 * math.pi)),
@@ -258,7 +273,11 @@ def make_body_params(config: Config, p: Params) -> tuple[Params, BodyParams]:
         offset_y=oy,
         grid_on=r > 0 or avoid > 0,
         reach=reach * (1.0 + 1e-9) + 1e-12,
-        cells=min(MAX_BODY_CELLS, 1 << max(6, (8 * p.robots - 1).bit_length())),
+        cells=min(MAX_BODY_CELLS, 1 << max(6, (2 * p.robots - 1).bit_length())),
+        # Everything a searcher's avoidance (2 r + avoidance_range) or its sweep can meet: a
+        # body within a contact plus the mover's step of it when it moves, which has itself
+        # moved by at most one step since the start (a slide is shorter than its step).
+        close2=(reach * (1.0 + 1e-7) + 1e-12) ** 2,
     )
     return p, bp
 
@@ -332,11 +351,15 @@ def initial_heading(heading: np.ndarray, key: uint64) -> None:
 
 @njit(inline="always", cache=True)
 def _bucket(gx: int, gy: int, mask: int) -> int:
-    """The hash table's bucket of grid cell (gx, gy): cells of any sign, no bounding box."""
-    return ((gx * 73856093) ^ (gy * 19349663)) & mask
+    """The hash table's bucket of grid cell (gx, gy): cells of any sign, no bounding box.
+
+    Only the row is hashed: the cells gx, gx + 1, gx + 2 of one row are consecutive buckets
+    (modulo the table, whose first buckets bin_bodies repeats after its end).
+    """
+    return (gx + gy * ROW_HASH) & mask
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def bin_bodies(
     bp: BodyParams,
     x: np.ndarray,
@@ -349,14 +372,16 @@ def bin_bodies(
 
     Robots may leave the field, so the grid is unbounded; a bucket may hold the robots of
     several cells (a query then meets a few far ones and the geometry drops them), and the
-    cost of a step is O(robots) whatever their spread. geo gets (1 / cell edge, mask).
+    cost of a step is O(robots) whatever their spread. geo gets (1 / cell edge, mask). The
+    lists of buckets 0 and 1 are repeated after the table's end (start[cells + 1], start[cells
+    + 2], items[n:]), so that three consecutive buckets from any bucket are one range.
     """
     n = x.shape[0]
     inv = 1.0 / bp.reach
     mask = bp.cells - 1
     geo[0] = inv
     geo[1] = mask
-    start[: bp.cells + 1] = 0
+    start[: bp.cells + 3] = 0
     for i in range(n):
         c = _bucket(int(np.floor(x[i] * inv)), int(np.floor(y[i] * inv)), mask)
         start[c + 1] += 1
@@ -369,6 +394,51 @@ def bin_bodies(
     for c in range(bp.cells, 0, -1):
         start[c] = start[c - 1]
     start[0] = 0
+    for q in range(start[2]):
+        items[n + q] = items[q]
+    start[bp.cells + 1] = n + start[1]
+    start[bp.cells + 2] = n + start[2]
+
+
+@njit(inline="always", cache=True)
+def _gather(
+    r2: float,
+    x: np.ndarray,
+    y: np.ndarray,
+    i: int,
+    start: np.ndarray,
+    items: np.ndarray,
+    inv: float,
+    mask: int,
+    out: np.ndarray,
+    at: int,
+    cap: int,
+) -> int:
+    """The bodies j != i within sqrt(r2) of robot i, from the 3 x 3 cells around the cell it
+    was binned in (cells 1 / inv wide, bucket mask), into out[at:]: their count, or -1 if
+    they do not fit below cap. (Per-robot helpers take numbers, not Params or BodyParams: an
+    inlined call handed a tuple that holds arrays takes and drops a reference to each.)
+
+    A body may be listed twice (two cells in one bucket); no stage's result depends on it.
+    """
+    cx = int(np.floor(x[i] * inv))
+    cy = int(np.floor(y[i] * inv))
+    k = at
+    xi = x[i]
+    yi = y[i]
+    for gy in range(cy - 1, cy + 2):
+        b = _bucket(cx - 1, gy, mask)
+        for q in range(start[b], start[b + 3]):
+            j = items[q]
+            dx = x[j] - xi
+            dy = y[j] - yi
+            if dx * dx + dy * dy <= r2 and j != i:
+                if k < cap:
+                    out[k] = j
+                k += 1
+    # One return, after the loops: an early one in an inlined loop keeps Numba from pruning
+    # the references it takes on the arrays (an NRT incref and decref per call).
+    return k - at if k <= cap else -1
 
 
 # --------------------------------------------------------------------------- stage 1a: plan
@@ -376,8 +446,11 @@ def bin_bodies(
 
 @njit(inline="always", cache=True)
 def _hear(
-    p: Params,
-    bp: BodyParams,
+    nc: int,
+    rng: float,
+    field_size: float,
+    loss: float,
+    sd: float,
     sk: uint64,
     x: np.ndarray,
     y: np.ndarray,
@@ -391,17 +464,16 @@ def _hear(
     Without loss or noise: the kernel's rule (true distance < range, lowest index among
     equals) and the inviter's own position.
     """
-    nc = p.invite_cells
-    scale = nc / p.field_size
+    scale = nc / field_size
     cx = cell_of(x[i], scale, nc)
     cy = cell_of(y[i], scale, nc)
-    loss = bp.loss_probability
-    sd = bp.range_noise
-    rng = p.invite_range
     # With noise, only inviters whose true distance is within 2 cuts of the nearest kept
     # one's can be measured nearest: the noise is drawn for those alone (the same result as
     # drawing it for all, for a fraction of the cost).
     reach2 = rng * rng
+    # One return, at the end (an early one would keep Numba from pruning its references to
+    # the arrays: an NRT incref and decref of each per listener, see _gather).
+    heard = True
     if sd > 0.0:
         near2 = np.inf
         for gy in range(max(0, cy - 1), min(nc, cy + 2)):
@@ -414,90 +486,86 @@ def _hear(
                     d2 = dx * dx + dy * dy
                     if d2 < near2 and not (loss > 0.0 and _lost(sk, i, j) < loss):
                         near2 = d2
-        if near2 == np.inf:
-            return -1, 0.0, 0.0
+        heard = near2 < np.inf
         reach = min(rng + NOISE_CUT * sd, np.sqrt(near2) + 2.0 * NOISE_CUT * sd)
         reach2 = reach * reach
     best = -1
     best_d = rng * rng if sd <= 0.0 else rng
     best_true = 0.0
-    for gy in range(max(0, cy - 1), min(nc, cy + 2)):
-        for gx in range(max(0, cx - 1), min(nc, cx + 2)):
-            c = gy * nc + gx
-            for q in range(start[c], start[c + 1]):
-                j = items[q]
-                dx = x[j] - x[i]
-                dy = y[j] - y[i]
-                d2 = dx * dx + dy * dy
-                if sd > 0.0 and d2 > reach2:
-                    continue  # cannot be measured nearest, nor within range
-                if loss > 0.0 and _lost(sk, i, j) < loss:
-                    continue
-                if sd <= 0.0:
-                    d = d2  # squared, as the kernel compares
-                else:
-                    u1 = _pair(sk, i, j, STREAM_RANGE_NOISE_A)
-                    u2 = _pair(sk, i, j, STREAM_RANGE_NOISE_B)
-                    z = np.sqrt(-2.0 * np.log(1.0 - u1)) * np.cos(TWO_PI * u2)
-                    z = min(NOISE_CUT, max(-NOISE_CUT, z))
-                    d = max(0.0, np.sqrt(d2) + sd * z)
-                if d < best_d or (d == best_d and (best < 0 or j < best)):
-                    best_d = d
-                    best = j
-                    best_true = d2
-    if best < 0:
-        return -1, 0.0, 0.0
-    if sd <= 0.0:
-        return best, x[best], y[best]
-    t = np.sqrt(best_true)
-    f = best_d / t if t > 0.0 else 0.0
-    return best, x[i] + f * (x[best] - x[i]), y[i] + f * (y[best] - y[i])
+    if heard:
+        for gy in range(max(0, cy - 1), min(nc, cy + 2)):
+            for gx in range(max(0, cx - 1), min(nc, cx + 2)):
+                c = gy * nc + gx
+                for q in range(start[c], start[c + 1]):
+                    j = items[q]
+                    dx = x[j] - x[i]
+                    dy = y[j] - y[i]
+                    d2 = dx * dx + dy * dy
+                    if sd > 0.0 and d2 > reach2:
+                        continue  # cannot be measured nearest, nor within range
+                    if loss > 0.0 and _lost(sk, i, j) < loss:
+                        continue
+                    if sd <= 0.0:
+                        d = d2  # squared, as the kernel compares
+                    else:
+                        u1 = _pair(sk, i, j, STREAM_RANGE_NOISE_A)
+                        u2 = _pair(sk, i, j, STREAM_RANGE_NOISE_B)
+                        z = np.sqrt(-2.0 * np.log(1.0 - u1)) * np.cos(TWO_PI * u2)
+                        z = min(NOISE_CUT, max(-NOISE_CUT, z))
+                        d = max(0.0, np.sqrt(d2) + sd * z)
+                    if d < best_d or (d == best_d and (best < 0 or j < best)):
+                        best_d = d
+                        best = j
+                        best_true = d2
+    ex = 0.0
+    ey = 0.0
+    if best >= 0:
+        if sd <= 0.0:
+            ex = x[best]
+            ey = y[best]
+        else:
+            t = np.sqrt(best_true)
+            f = best_d / t if t > 0.0 else 0.0
+            ex = x[i] + f * (x[best] - x[i])
+            ey = y[i] + f * (y[best] - y[i])
+    return best, ex, ey
 
 
 @njit(inline="always", cache=True)
 def _avoid_side(
-    bp: BodyParams,
+    reach: float,
     x: np.ndarray,
     y: np.ndarray,
     hx: float,
     hy: float,
     i: int,
-    start: np.ndarray,
     items: np.ndarray,
-    geo: np.ndarray,
+    lo: int,
+    hi: int,
 ) -> float:
-    """Which way to turn away from the nearest body sensed ahead within the avoidance range:
-    -1 (clockwise: the body is on the left), +1 (anticlockwise), 0 (nothing sensed)."""
-    inv = geo[0]
-    mask = int(geo[1])
-    cx = int(np.floor(x[i] * inv))
-    cy = int(np.floor(y[i] * inv))
-    reach = 2.0 * bp.radius + bp.avoidance_range
+    """Which way to turn away from the nearest body sensed ahead with its centre within reach
+    (2 radii plus the avoidance range), among the bodies items[lo:hi] listed near robot i: -1 (clockwise: the body is on the
+    left), +1 (anticlockwise), 0 (nothing sensed)."""
     best_d2 = reach * reach
     best = -1
     side = 0.0
-    for gy in range(cy - 1, cy + 2):
-        for gx in range(cx - 1, cx + 2):
-            c = _bucket(gx, gy, mask)
-            for q in range(start[c], start[c + 1]):
-                j = items[q]
-                if j == i:
-                    continue
-                ex = x[j] - x[i]
-                ey = y[j] - y[i]
-                d2 = ex * ex + ey * ey
-                ahead = ex * hx + ey * hy > 0.0
-                if ahead and (d2 < best_d2 or (d2 == best_d2 and j < best)):
-                    best_d2 = d2
-                    best = j
-                    side = hx * ey - hy * ex  # > 0: the body is on the left
+    for q in range(lo, hi):
+        j = items[q]
+        ex = x[j] - x[i]
+        ey = y[j] - y[i]
+        d2 = ex * ex + ey * ey
+        ahead = ex * hx + ey * hy > 0.0
+        if ahead and (d2 < best_d2 or (d2 == best_d2 and j < best)):
+            best_d2 = d2
+            best = j
+            side = hx * ey - hy * ex  # > 0: the body is on the left
     if best < 0:
         return 0.0
     return -1.0 if side > 0.0 else 1.0
 
 
-@njit(cache=True, error_model="numpy")
-def plan(
+@njit(inline="always", cache=True, error_model="numpy")
+def listen(
     p: Params,
     bp: BodyParams,
     x: np.ndarray,
@@ -505,42 +573,29 @@ def plan(
     behaviour: np.ndarray,
     target_x: np.ndarray,
     target_y: np.ndarray,
-    head_x: np.ndarray,
-    head_y: np.ndarray,
-    move_x: np.ndarray,
-    move_y: np.ndarray,
-    arrive: np.ndarray,
-    heard: bool,
     invite_start: np.ndarray,
     invite_items: np.ndarray,
-    body_start: np.ndarray,
-    body_items: np.ndarray,
-    geo: np.ndarray,
     key: uint64,
     step: int,
 ) -> None:
-    """Stage 1a: listen (loss, noise), then each searching robot's heading and displacement.
+    """Stage 1a, when someone invited at the previous step: each searching robot hears the
+    nearest inviter it can (loss, noise) and heads for it (kernel.listen's rule).
 
-    Nothing moves here; :func:`resolve` (or pymunk) moves the robots by move_x, move_y, and
-    puts a robot with ``arrive`` set exactly on its target when nothing blocks it. Headings
-    are unit vectors (head_x, head_y), turned by rotation: no angle is taken per step.
+    Robots that hear nobody keep their target with invite.commit, else go back to random
+    search (kernel.lose_signal: the caller runs that alone when nobody invited).
     """
-    l = p.step_length
     commit = p.commit
     hk = step_key(key, uint64(step))
-    avoid = bp.avoidance_range > 0.0
-    dock2 = (bp.contact + bp.avoidance_range + l) ** 2
+    nc = p.invite_cells
+    rng = p.invite_range
+    size = p.field_size
+    loss = bp.loss_probability
+    sd = bp.range_noise
     for i in range(behaviour.shape[0]):
         b = behaviour[i]
-        move_x[i] = 0.0
-        move_y[i] = 0.0
-        arrive[i] = False
         if b != RANDOM_SEARCH and b != DIRECTED_SEARCH:
             continue
-        if heard:
-            j, ex, ey = _hear(p, bp, hk, x, y, invite_start, invite_items, i)
-        else:
-            j, ex, ey = -1, 0.0, 0.0
+        j, ex, ey = _hear(nc, rng, size, loss, sd, hk, x, y, invite_start, invite_items, i)
         if j >= 0:
             if b == DIRECTED_SEARCH and commit:
                 dx = target_x[i] - x[i]
@@ -554,14 +609,88 @@ def plan(
                 target_x[i] = ex
                 target_y[i] = ey
             behaviour[i] = DIRECTED_SEARCH
-            b = DIRECTED_SEARCH
         elif b == DIRECTED_SEARCH and not commit:
             behaviour[i] = RANDOM_SEARCH
-            b = RANDOM_SEARCH
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def steer(
+    p: Params,
+    bp: BodyParams,
+    x: np.ndarray,
+    y: np.ndarray,
+    behaviour: np.ndarray,
+    target_x: np.ndarray,
+    target_y: np.ndarray,
+    head_x: np.ndarray,
+    head_y: np.ndarray,
+    move_x: np.ndarray,
+    move_y: np.ndarray,
+    arrive: np.ndarray,
+    body_start: np.ndarray,
+    body_items: np.ndarray,
+    geo: np.ndarray,
+    close_items: np.ndarray,
+    close_at: np.ndarray,
+    close_n: np.ndarray,
+    key: uint64,
+    step: int,
+) -> None:
+    """Stage 1b: each searching robot's heading and displacement (after listen).
+
+    Nothing moves here; :func:`resolve` (or pymunk) moves the robots by move_x, move_y, and
+    puts a robot with ``arrive`` set exactly on its target when nothing blocks it. Headings
+    are unit vectors (head_x, head_y), turned by rotation: no angle is taken per step.
+
+    With the body grid on, each searching robot's nearby bodies (within sqrt(bp.close2) at the
+    step's start) are listed once, for its avoidance here and its sweep in resolve:
+    close_items[close_at[i] : close_at[i] + close_n[i]], or close_at[i] = -1 where the lists
+    are full (resolve then asks the grid again). (listen and steer are two stages, not one
+    loop: a stage this size inlined whole keeps Numba from pruning its references to the
+    arrays, an NRT incref and decref of each per step.)
+    """
+    l = p.step_length
+    hk = step_key(key, uint64(step))
+    avoid = bp.avoidance_range > 0.0
+    dock2 = (bp.contact + bp.avoidance_range + l) ** 2
+    n = behaviour.shape[0]
+    cap = close_items.shape[0] - (9 * n + 9)  # the rest: one robot's list where they are full
+    at = 0
+    close2 = bp.close2
+    inv = geo[0]
+    mask = int(geo[1])
+    sense = 2.0 * bp.radius + bp.avoidance_range
+    for i in range(n):
+        b = behaviour[i]
+        move_x[i] = 0.0
+        move_y[i] = 0.0
+        arrive[i] = False
+        if b != RANDOM_SEARCH and b != DIRECTED_SEARCH:
+            continue
+        # The bodies near i, for avoidance (below) and the sweep (resolve): close_items[lo:hi]
+        # (where the lists are full, in the scratch after them: close_at[i] = -1).
+        lo = 0
+        hi = 0
+        if bp.grid_on:
+            m = _gather(close2, x, y, i, body_start, body_items, inv, mask, close_items, at, cap)
+            if m >= 0:
+                close_at[i] = at
+                close_n[i] = m
+                lo = at
+                at += m
+                hi = at
+            else:
+                close_at[i] = -1
+                if avoid:
+                    lo = cap
+                    hi = cap + _gather(
+                        close2, x, y, i, body_start, body_items, inv, mask, close_items, cap,
+                        close_items.shape[0],
+                    )  # fmt: skip
         hx = head_x[i]
         hy = head_y[i]
         if b == RANDOM_SEARCH:
-            side = _avoid_side(bp, x, y, hx, hy, i, body_start, body_items, geo) if avoid else 0.0
+            side = _avoid_side(sense, x, y, hx, hy, i, close_items, lo, hi) if avoid else 0.0
             if side == 0.0 and bp.turn_free:
                 # The point kernel's own heading (rng.heading), so that points walk its walk.
                 ux, uy = unit_heading(bits(hk, i, STREAM_HEADING))
@@ -575,8 +704,7 @@ def plan(
                 s = side * bp.avoid_sin
             else:
                 a = bp.max_turn * (2.0 * draw(hk, i, STREAM_TURN) - 1.0)
-                c = np.cos(a)
-                s = np.sin(a)
+                c, s = turn(a, bp.turn_halvings)
             ux = c * hx - s * hy
             uy = s * hx + c * hy
             head_x[i] = ux
@@ -588,7 +716,7 @@ def plan(
         dy = target_y[i] - y[i]
         d2 = dx * dx + dy * dy
         if avoid and d2 > dock2:
-            side = _avoid_side(bp, x, y, hx, hy, i, body_start, body_items, geo)
+            side = _avoid_side(sense, x, y, hx, hy, i, close_items, lo, hi)
             if side != 0.0:
                 s = side * bp.avoid_sin
                 ux = bp.avoid_cos * hx - s * hy
@@ -626,71 +754,61 @@ def plan(
 
 @njit(inline="always", cache=True)
 def _sweep(
-    bp: BodyParams,
+    contact: float,
     x: np.ndarray,
     y: np.ndarray,
-    i: int,
     px: float,
     py: float,
     vx: float,
     vy: float,
-    start: np.ndarray,
     items: np.ndarray,
-    geo: np.ndarray,
+    lo: int,
+    hi: int,
     near: np.ndarray,
 ) -> tuple:
     """(t, j, k): the share t in [0, 1] of the displacement (vx, vy) from (px, py) before the
-    first contact, the body j touched (-1 if none), and near[:k] the bodies within a contact
-    plus the step's length of (px, py): all a slide from the contact can meet. Bodies moving
-    apart never block."""
-    inv = geo[0]
-    mask = int(geo[1])
-    cx = int(np.floor(x[i] * inv))  # binned where it started this step
-    cy = int(np.floor(y[i] * inv))
+    first contact with a body of items[lo:hi], the body j touched (-1 if none), and near[:k]
+    those within a contact plus the step's length of (px, py): all a slide from the contact
+    can meet. Bodies moving apart never block. near may be items itself (with lo = 0)."""
     a = vx * vx + vy * vy
-    d2c = bp.contact * bp.contact
-    keep = bp.contact * (1.0 + 1e-9) + np.sqrt(a) * (1.0 + 1e-9)
+    d2c = contact * contact
+    keep = contact * (1.0 + 1e-9) + np.sqrt(a) * (1.0 + 1e-9)
     keep2 = keep * keep
     best = 1.0
     hit = -1
     k = 0
-    for gy in range(cy - 1, cy + 2):
-        for gx in range(cx - 1, cx + 2):
-            c = _bucket(gx, gy, mask)
-            for q in range(start[c], start[c + 1]):
-                j = items[q]
-                if j == i:
-                    continue
-                ex = px - x[j]
-                ey = py - y[j]
-                e2 = ex * ex + ey * ey
-                if e2 > keep2:
-                    continue  # out of reach of this step and any slide after it
-                near[k] = j
-                k += 1
-                bb = vx * ex + vy * ey
-                if bb >= 0.0:
-                    continue  # not approaching
-                cc = e2 - d2c
-                if cc <= 0.0:
-                    t = 0.0
-                else:
-                    disc = bb * bb - a * cc
-                    if disc < 0.0:
-                        continue
-                    t = (-bb - np.sqrt(disc)) / a
-                    if t < 0.0:
-                        t = 0.0
-                # ties go to the lowest index, so the result does not depend on the grid
-                if t < best or (t == best and (hit < 0 or j < hit)):
-                    best = t
-                    hit = j
+    for q in range(lo, hi):
+        j = items[q]
+        ex = px - x[j]
+        ey = py - y[j]
+        e2 = ex * ex + ey * ey
+        if e2 > keep2:
+            continue  # out of reach of this step and any slide after it
+        near[k] = j
+        k += 1
+        bb = vx * ex + vy * ey
+        if bb >= 0.0:
+            continue  # not approaching
+        cc = e2 - d2c
+        if cc <= 0.0:
+            t = 0.0
+        else:
+            disc = bb * bb - a * cc
+            if disc < 0.0:
+                continue
+            t = (-bb - np.sqrt(disc)) / a
+            if t < 0.0:
+                t = 0.0
+        # ties go to the lowest index, so the result does not depend on the grid
+        if t < best or (t == best and (hit < 0 or j < hit)):
+            best = t
+            hit = j
     return best, hit, k
 
 
 @njit(inline="always", cache=True)
 def _slide(
-    bp: BodyParams,
+    contact: float,
     x: np.ndarray,
     y: np.ndarray,
     px: float,
@@ -704,7 +822,7 @@ def _slide(
     """The share t in [0, 1] of the slide (vx, vy) from (px, py) before the first contact with
     a body of near[:k] other than skip (the one it slides along)."""
     a = vx * vx + vy * vy
-    d2c = bp.contact * bp.contact
+    d2c = contact * contact
     best = 1.0
     if a == 0.0:
         return 1.0
@@ -729,7 +847,7 @@ def _slide(
     return best
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def resolve(
     bp: BodyParams,
     x: np.ndarray,
@@ -742,31 +860,46 @@ def resolve(
     start: np.ndarray,
     items: np.ndarray,
     geo: np.ndarray,
+    close_items: np.ndarray,
+    close_at: np.ndarray,
+    close_n: np.ndarray,
     near: np.ndarray,
 ) -> None:
     """Stage 1b: robots move in index order, each stopping at its first contact and sliding.
 
     Every move keeps the mover clear of every other body where that body is now, so no two
     bodies ever overlap (beyond rounding). A robot's whole path stays within one step of
-    where it was binned, so the 3 x 3 cells around its start hold every body it can touch.
+    where it was binned, so the bodies plan listed near it (or the 3 x 3 cells around its
+    start, where its list did not fit) hold every body it can touch.
     """
     bodies = bp.radius > 0.0
+    scratch = 9 * x.shape[0] + 9
+    cap = close_items.shape[0] - scratch
+    close2 = bp.close2
+    contact = bp.contact
+    inv = geo[0]
+    mask = int(geo[1])
     for i in range(x.shape[0]):
         vx = move_x[i]
         vy = move_y[i]
         if vx == 0.0 and vy == 0.0:
             continue
-        if not bodies:
-            if arrive[i]:
-                x[i] = target_x[i]
-                y[i] = target_y[i]
-            else:
-                x[i] += vx
-                y[i] += vy
-            continue
         px = x[i]
         py = y[i]
-        t, j, k = _sweep(bp, x, y, i, px, py, vx, vy, start, items, geo, near)
+        j = -1
+        t = 1.0
+        k = 0
+        if bodies:
+            lo = close_at[i]
+            if lo >= 0:
+                hi = lo + close_n[i]
+            else:  # plan's lists were full: ask the grid, into the scratch after them
+                lo = cap
+                hi = cap + _gather(
+                    close2, x, y, i, start, items, inv, mask, close_items, cap, lo + scratch
+                )
+            if hi > lo:
+                t, j, k = _sweep(contact, x, y, px, py, vx, vy, close_items, lo, hi, near)
         if j < 0:
             if arrive[i]:
                 x[i] = target_x[i]
@@ -789,7 +922,7 @@ def resolve(
             dot = rx * nx_ + ry * ny_
             rx -= dot * nx_
             ry -= dot * ny_
-            t2 = _slide(bp, x, y, qx, qy, rx, ry, j, near, k)
+            t2 = _slide(contact, x, y, qx, qy, rx, ry, j, near, k)
             qx += t2 * rx
             qy += t2 * ry
         x[i] = qx
@@ -799,7 +932,7 @@ def resolve(
 # --------------------------------------------------------------------------- stage 2: detect
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def detect(
     p: Params,
     bp: BodyParams,
@@ -871,18 +1004,33 @@ class Extra(NamedTuple):
     move_x: np.ndarray  # float64[robots], scratch: this step's planned displacement
     move_y: np.ndarray
     arrive: np.ndarray  # bool[robots], scratch: the displacement ends on the target
-    body_start: np.ndarray  # int32[cells + 1], scratch: robots by bucket
-    body_items: np.ndarray  # int32[robots]
+    body_start: np.ndarray  # int32[cells + 3], scratch: robots by bucket (bin_bodies)
+    body_items: np.ndarray  # int32[2 robots]
     near: np.ndarray  # int32[9 robots + 9], scratch: the bodies a mover's slide can meet
     geo: np.ndarray  # float64[6], scratch: the body grid's 1 / cell edge and bucket mask
+    close_items: np.ndarray  # int32[robots * min(robots, 16) + 64 + 9 robots + 9], scratch
+    close_at: np.ndarray  # int32[robots]: each searcher (plan), -1 where the lists are full
+    close_n: np.ndarray  # int32[robots]
 
 
 @njit(cache=True)
 def initial(p: Params, bp: BodyParams, key: uint64) -> tuple:
     """The kernel's initial state with bodies placed, and the body model's arrays."""
+    return initial_state(p, bp, key), initial_extra(p, bp, key)
+
+
+@njit(cache=True)
+def initial_state(p: Params, bp: BodyParams, key: uint64) -> kernel.State:
+    """The kernel's initial state with bodies placed."""
     s = kernel.initial_state(p, key)
     if bp.radius > 0.0:
         place_bodies(p, bp, s.x, s.y, key)
+    return s
+
+
+@njit(cache=True)
+def initial_extra(p: Params, bp: BodyParams, key: uint64) -> Extra:
+    """The body model's arrays at release: headings, and scratch."""
     n = p.robots
     heading = np.empty(n)
     initial_heading(heading, key)
@@ -892,12 +1040,15 @@ def initial(p: Params, bp: BodyParams, key: uint64) -> tuple:
         np.zeros(n),
         np.zeros(n),
         np.zeros(n, np.bool_),
-        np.zeros(bp.cells + 1 if bp.grid_on else 1, np.int32),
-        np.zeros(n, np.int32),
+        np.zeros(bp.cells + 3 if bp.grid_on else 1, np.int32),
+        np.zeros(2 * n, np.int32),
         np.zeros(9 * n + 9, np.int32),
         np.zeros(6),
+        np.zeros(n * min(n, CLOSE_PER_ROBOT) + 64 + 9 * n + 9, np.int32),
+        np.full(n, -1, np.int32),
+        np.zeros(n, np.int32),
     )
-    return s, e
+    return e
 
 
 # The stages of a step, on arrays. A run (simulate_run) takes the arrays out of its State and
@@ -910,7 +1061,7 @@ def initial(p: Params, bp: BodyParams, key: uint64) -> tuple:
 def _before_move(
     p, bp, key, t, x, y, behaviour, target_x, target_y, inviting, invite_reps, graze_start,
     graze_items, invite_start, invite_items, heard, head_x, head_y, move_x, move_y, arrive,
-    body_start, body_items, geo,
+    body_start, body_items, geo, close_items, close_at, close_n, near,
 ):  # fmt: skip
     if heard:
         kernel.bin_inviters(
@@ -918,9 +1069,13 @@ def _before_move(
         )
     if bp.grid_on:
         bin_bodies(bp, x, y, body_start, body_items, geo)
-    plan(
+    if heard:
+        listen(p, bp, x, y, behaviour, target_x, target_y, invite_start, invite_items, key, t)
+    elif not p.commit:
+        kernel.lose_signal(p, 0, p.robots, behaviour)
+    steer(
         p, bp, x, y, behaviour, target_x, target_y, head_x, head_y, move_x, move_y, arrive,
-        heard, invite_start, invite_items, body_start, body_items, geo, key, t,
+        body_start, body_items, geo, close_items, close_at, close_n, key, t,
     )  # fmt: skip
 
 
@@ -953,6 +1108,7 @@ def before_move(p: Params, bp: BodyParams, s: kernel.State, e: Extra, key: uint6
         p, bp, key, t, s.x, s.y, s.behaviour, s.target_x, s.target_y, s.inviting,
         s.invite_reps, s.graze_start, s.graze_items, s.invite_start, s.invite_items, heard,
         e.head_x, e.head_y, e.move_x, e.move_y, e.arrive, e.body_start, e.body_items, e.geo,
+        e.close_items, e.close_at, e.close_n, e.near,
     )  # fmt: skip
     return heard
 
@@ -976,38 +1132,108 @@ def heading_angles(e: Extra, out: np.ndarray) -> None:
 
 
 @njit(cache=True)
-def tallies(s: kernel.State, steps_to_half: float) -> np.ndarray:
+def _tallies(tally: np.ndarray, steps_to_half: float) -> np.ndarray:
     out = np.empty(5)
-    out[0] = s.tally[T_REMOVED]
-    out[1] = s.tally[T_INVITE_STEPS]
-    out[2] = s.tally[T_GRAZE_STEPS]
-    out[3] = s.tally[T_FULL]
+    out[0] = tally[T_REMOVED]
+    out[1] = tally[T_INVITE_STEPS]
+    out[2] = tally[T_GRAZE_STEPS]
+    out[3] = tally[T_FULL]
     out[4] = steps_to_half
     return out
 
 
 @njit(cache=True)
-def simulate_run(
+def tallies(s: kernel.State, steps_to_half: float) -> np.ndarray:
+    """A run's tallies (removed, invite steps, graze steps, full robots, steps to half)."""
+    return _tallies(tally, steps_to_half)
+
+
+@njit(cache=True)
+def simulate_run(p: Params, bp: BodyParams, seed: int, run: int, curve: np.ndarray) -> np.ndarray:
+    """One run of the body model (kernel.simulate_run with stages 1 and 2 replaced).
+
+    The State and Extra are taken apart once, and neither tuple is used again: a tuple alive
+    across the loop (or handed to a function in it, even one that runs only when recording)
+    makes Numba take and drop a reference to every array around each stage. The stages are
+    inlined (a call of a compiled function takes and drops a reference to each array it is
+    handed), and each call has at most 30 arguments (CPython passes more as one tuple, which
+    Numba cannot inline).
+    """
+    key = run_key(seed, run)
+    s = initial_state(p, bp, key)
+    e = initial_extra(p, bp, key)
+    half = 0.5 * p.patch_content.sum()
+    steps_to_half = -1.0
+    (
+        x, y, behaviour, hunger, loneliness, load, target_x, target_y, patch, grazed, inviting,
+        prey_x, prey_y, prey_left, demand, tally, patch_cell_start, patch_cell_items,
+        patch_cell_x, patch_cell_y, near_start, near_items, invite_start, invite_items,
+        invite_near, invite_reps, graze_start, graze_items,
+    ) = s  # fmt: skip
+    (
+        head_x, head_y, move_x, move_y, arrive, body_start, body_items, near, geo, close_items,
+        close_at, close_n,
+    ) = e  # fmt: skip
+    for t in range(p.steps):
+        heard = tally[T_INVITERS] > 0
+        if heard:
+            kernel.bin_inviters(
+                p, x, y, inviting, invite_reps, graze_start, graze_items, invite_start,
+                invite_items,
+            )  # fmt: skip
+        if bp.grid_on:
+            bin_bodies(bp, x, y, body_start, body_items, geo)
+        if heard:
+            listen(p, bp, x, y, behaviour, target_x, target_y, invite_start, invite_items, key, t)
+        elif not p.commit:
+            kernel.lose_signal(p, 0, p.robots, behaviour)
+        steer(
+            p, bp, x, y, behaviour, target_x, target_y, head_x, head_y, move_x, move_y, arrive,
+            body_start, body_items, geo, close_items, close_at, close_n, key, t,
+        )  # fmt: skip
+        resolve(
+            bp, x, y, target_x, target_y, move_x, move_y, arrive, body_start, body_items, geo,
+            close_items, close_at, close_n, near,
+        )  # fmt: skip
+        detect(
+            p, bp, x, y, behaviour, patch, target_x, target_y, prey_x, prey_y, prey_left,
+            patch_cell_start, patch_cell_items, key, t,
+        )  # fmt: skip
+        kernel.graze(
+            p, key, t, behaviour, load, grazed, patch, prey_left, demand, tally, graze_start,
+            graze_items,
+        )  # fmt: skip
+        kernel.emotions_and_invites(
+            p, 0, p.robots, behaviour, grazed, hunger, loneliness, inviting, x, y, patch,
+            near_start, near_items, graze_start, graze_items,
+        )  # fmt: skip
+        kernel.tally_invites(p, inviting, tally, graze_start, graze_items)
+        curve[t] = tally[T_REMOVED]
+        if steps_to_half < 0 and tally[T_REMOVED] >= half:
+            steps_to_half = t + 1.0
+    return _tallies(tally, steps_to_half)
+
+
+@njit(cache=True)
+def record_run(
     p: Params,
     bp: BodyParams,
     seed: int,
     run: int,
     curve: np.ndarray,
-    record: bool,
     rec: tuple,
     rec_heading: np.ndarray,
 ) -> np.ndarray:
-    """One run of the body model (kernel.simulate_run with stages 1 and 2 replaced)."""
+    """simulate_run, recording the state before the first step and after each in rec (and
+    the headings in rec_heading)."""
     key = run_key(seed, run)
     s, e = initial(p, bp, key)
     half = 0.5 * p.patch_content.sum()
     steps_to_half = -1.0
-    if record:
-        kernel._snapshot(s, rec, 0)
-        rec[8][0] = s.prey_x
-        rec[9][0] = s.prey_y
-        heading_angles(e, rec_heading[0])
-    # Every array taken out once (see _before_move).
+    kernel._snapshot(s, rec, 0)
+    rec[8][0] = s.prey_x
+    rec[9][0] = s.prey_y
+    heading_angles(e, rec_heading[0])
     x, y, behaviour, patch, tally = s.x, s.y, s.behaviour, s.patch, s.tally
     target_x, target_y, inviting, invite_reps = s.target_x, s.target_y, s.inviting, s.invite_reps
     graze_start, graze_items, invite_start = s.graze_start, s.graze_items, s.invite_start
@@ -1017,16 +1243,19 @@ def simulate_run(
     near_start, near_items = s.near_start, s.near_items
     head_x, head_y, move_x, move_y, arrive = e.head_x, e.head_y, e.move_x, e.move_y, e.arrive
     body_start, body_items, geo, near = e.body_start, e.body_items, e.geo, e.near
+    close_items, close_at, close_n = e.close_items, e.close_at, e.close_n
     for t in range(p.steps):
         heard = tally[T_INVITERS] > 0
         _before_move(
             p, bp, key, t, x, y, behaviour, target_x, target_y, inviting, invite_reps,
             graze_start, graze_items, invite_start, invite_items, heard, head_x, head_y,
-            move_x, move_y, arrive, body_start, body_items, geo,
+            move_x, move_y, arrive, body_start, body_items, geo, close_items, close_at, close_n,
+            near,
         )  # fmt: skip
         resolve(
-            bp, x, y, target_x, target_y, move_x, move_y, arrive, body_start, body_items, geo, near
-        )
+            bp, x, y, target_x, target_y, move_x, move_y, arrive, body_start, body_items, geo,
+            close_items, close_at, close_n, near,
+        )  # fmt: skip
         _after_move(
             p, bp, key, t, x, y, behaviour, patch, target_x, target_y, prey_x, prey_y,
             prey_left, patch_cell_start, patch_cell_items, load, grazed, demand, tally,
@@ -1035,10 +1264,9 @@ def simulate_run(
         curve[t] = tally[T_REMOVED]
         if steps_to_half < 0 and tally[T_REMOVED] >= half:
             steps_to_half = t + 1.0
-        if record:
-            kernel._snapshot(s, rec, t + 1)
-            heading_angles(e, rec_heading[t + 1])
-    return tallies(s, steps_to_half)
+        kernel._snapshot(s, rec, t + 1)
+        heading_angles(e, rec_heading[t + 1])
+    return _tallies(tally, steps_to_half)
 
 
 @njit(parallel=True, cache=True)
@@ -1047,28 +1275,9 @@ def simulate_runs(
 ) -> np.ndarray:
     """Many runs of the body model in parallel: row q of the result is run ``runs[q]``'s tallies."""
     out = np.empty((runs.shape[0], 5))
-    rec = _empty_record()
-    rh = np.zeros((1, 1))
     for q in prange(runs.shape[0]):
-        out[q] = simulate_run(p, bp, seed, runs[q], curves[q], False, rec, rh)
+        out[q] = simulate_run(p, bp, seed, runs[q], curves[q])
     return out
-
-
-@njit(cache=True)
-def _empty_record() -> tuple:
-    """A record of the right types and no rows, for runs that are not recorded."""
-    return (
-        np.zeros((1, 1)),
-        np.zeros((1, 1)),
-        np.zeros((1, 1), np.int8),
-        np.zeros((1, 1), np.bool_),
-        np.zeros((1, 1)),
-        np.zeros((1, 1)),
-        np.zeros((1, 1)),
-        np.zeros((1, 1)),
-        np.zeros((1, 1)),
-        np.zeros((1, 1)),
-    )
 
 
 # --------------------------------------------------------------------------- batches (Python)
@@ -1085,7 +1294,7 @@ def _records(p: Params, bp: BodyParams, seed: int, run: int, engine: str) -> tup
 
         chipmunk.simulate_run(p, bp, seed, run, curve, True, rec, heading)
     else:
-        simulate_run(p, bp, seed, run, curve, True, rec, heading)
+        record_run(p, bp, seed, run, curve, rec, heading)
     return rec, heading
 
 

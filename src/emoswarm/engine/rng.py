@@ -96,12 +96,28 @@ def bits(skey: uint64, robot: int, stream: int) -> uint64:
 
 
 @njit(inline="always", cache=True)
-def heading(h: uint64) -> tuple[float, float]:
-    """(cos, sin) of a heading uniform on the circle, from the 64 random bits ``h``."""
-    phi = float(h >> _S11) * _TO_OCTANT
+def sincos_octant(phi: float) -> tuple[float, float]:
+    """(cos, sin) of an angle with |phi| <= pi/4: Cephes' polynomials, no libm call."""
     z = phi * phi
     s = phi + phi * z * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))))
     c = 1.0 - 0.5 * z + z * z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * _C6)))))
+    return c, s
+
+
+@njit(inline="always", cache=True)
+def turn(a: float, halvings: int) -> tuple[float, float]:
+    """(cos, sin) of an angle with |a| <= pi/4 * 2**halvings (halvings 0, 1 or 2: |a| <= pi):
+    the octant's polynomials on a / 2**halvings, then the double-angle formulas."""
+    c, s = sincos_octant(a * (0.25 if halvings == 2 else 0.5 if halvings == 1 else 1.0))
+    for _ in range(halvings):
+        c, s = (c - s) * (c + s), 2.0 * s * c
+    return c, s
+
+
+@njit(inline="always", cache=True)
+def heading(h: uint64) -> tuple[float, float]:
+    """(cos, sin) of a heading uniform on the circle, from the 64 random bits ``h``."""
+    c, s = sincos_octant(float(h >> _S11) * _TO_OCTANT)
     swap = (h & _ONE) != 0
     u = s if swap else c
     v = c if swap else s
