@@ -359,7 +359,7 @@ def _bucket(gx: int, gy: int, mask: int) -> int:
     return (gx + gy * ROW_HASH) & mask
 
 
-@njit(inline="always", cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def bin_bodies(
     bp: BodyParams,
     x: np.ndarray,
@@ -564,7 +564,7 @@ def _avoid_side(
     return -1.0 if side > 0.0 else 1.0
 
 
-@njit(inline="always", cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def listen(
     p: Params,
     bp: BodyParams,
@@ -613,7 +613,7 @@ def listen(
             behaviour[i] = RANDOM_SEARCH
 
 
-@njit(inline="always", cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def steer(
     p: Params,
     bp: BodyParams,
@@ -847,7 +847,7 @@ def _slide(
     return best
 
 
-@njit(inline="always", cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def resolve(
     bp: BodyParams,
     x: np.ndarray,
@@ -932,7 +932,7 @@ def resolve(
 # --------------------------------------------------------------------------- stage 2: detect
 
 
-@njit(inline="always", cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def detect(
     p: Params,
     bp: BodyParams,
