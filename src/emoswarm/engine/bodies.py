@@ -426,16 +426,19 @@ def _gather(
     k = at
     xi = x[i]
     yi = y[i]
-    for gy in range(cy - 1, cy + 2):
-        b = _bucket(cx - 1, gy, mask)
-        for q in range(start[b], start[b + 3]):
-            j = items[q]
-            dx = x[j] - xi
-            dy = y[j] - yi
-            if dx * dx + dy * dy <= r2 and j != i:
-                if k < cap:
-                    out[k] = j
-                k += 1
+    b0 = _bucket(cx - 1, cy - 1, mask)
+    b1 = _bucket(cx - 1, cy, mask)
+    b2 = _bucket(cx - 1, cy + 1, mask)
+    if start[b0 + 3] - start[b0] + start[b1 + 3] - start[b1] + start[b2 + 3] - start[b2] > 1:
+        # (else robot i alone in its 9 cells: the common case of a sparse swarm, no loop)
+        last = out.shape[0] - 1  # a spare slot: every candidate is written, the kept advance
+        for b in (b0, b1, b2):
+            for q in range(start[b], start[b + 3]):
+                j = items[q]
+                dx = x[j] - xi
+                dy = y[j] - yi
+                out[k if k < cap else last] = j
+                k += (dx * dx + dy * dy <= r2) & (j != i)
     # One return, after the loops: an early one in an inlined loop keeps Numba from pruning
     # the references it takes on the arrays (an NRT incref and decref per call).
     return k - at if k <= cap else -1
@@ -654,7 +657,7 @@ def steer(
     avoid = bp.avoidance_range > 0.0
     dock2 = (bp.contact + bp.avoidance_range + l) ** 2
     n = behaviour.shape[0]
-    cap = close_items.shape[0] - (9 * n + 9)  # the rest: one robot's list where they are full
+    cap = close_items.shape[0] - (9 * n + 10)  # the rest: one robot's list where they are full
     at = 0
     close2 = bp.close2
     inv = geo[0]
@@ -685,7 +688,7 @@ def steer(
                     lo = cap
                     hi = cap + _gather(
                         close2, x, y, i, body_start, body_items, inv, mask, close_items, cap,
-                        close_items.shape[0],
+                        close_items.shape[0] - 1,
                     )  # fmt: skip
         hx = head_x[i]
         hy = head_y[i]
@@ -873,8 +876,8 @@ def resolve(
     start, where its list did not fit) hold every body it can touch.
     """
     bodies = bp.radius > 0.0
-    scratch = 9 * x.shape[0] + 9
-    cap = close_items.shape[0] - scratch
+    scratch = 9 * x.shape[0] + 9  # and a spare slot (_gather)
+    cap = close_items.shape[0] - scratch - 1
     close2 = bp.close2
     contact = bp.contact
     inv = geo[0]
@@ -1044,7 +1047,7 @@ def initial_extra(p: Params, bp: BodyParams, key: uint64) -> Extra:
         np.zeros(2 * n, np.int32),
         np.zeros(9 * n + 9, np.int32),
         np.zeros(6),
-        np.zeros(n * min(n, CLOSE_PER_ROBOT) + 64 + 9 * n + 9, np.int32),
+        np.zeros(n * min(n, CLOSE_PER_ROBOT) + 64 + 9 * n + 10, np.int32),
         np.full(n, -1, np.int32),
         np.zeros(n, np.int32),
     )
