@@ -86,14 +86,19 @@ def test_neither_engine_pushes_a_searching_robot():
     from emoswarm.engine import chipmunk
 
     bodies, bp, x, y, mx, my = _two_robots()
-    table = np.zeros(bp.cells + 1, np.int32)
-    items = np.zeros(2, np.int32)
+    table = np.zeros(bp.cells + 3, np.int32)
+    items = np.zeros(4, np.int32)
     geo = np.zeros(6)
     bodies.bin_bodies(bp, x, y, table, items, geo)
     kx, ky = x.copy(), y.copy()
     arrive = np.zeros(2, np.bool_)
     near = np.zeros(27, np.int32)
-    bodies.resolve(bp, kx, ky, kx.copy(), ky.copy(), mx, my, arrive, table, items, geo, near)
+    # No lists from steer (close_at = -1): resolve asks the grid itself.
+    close_items, close_at, close_n = np.zeros(96, np.int32), np.full(2, -1, np.int32), np.zeros(2, np.int32)
+    bodies.resolve(
+        bp, kx, ky, kx.copy(), ky.copy(), mx, my, arrive, table, items, geo, close_items,
+        close_at, close_n, near,
+    )  # fmt: skip
     assert kx[1] == 0.75 and ky[1] == 0.0  # not pushed
     assert kx[0] == pytest.approx(0.05, abs=1e-6)  # stopped at contact
     space, robots = chipmunk.make_space(bp, x, y)

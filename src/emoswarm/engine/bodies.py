@@ -1148,19 +1148,17 @@ def _tallies(tally: np.ndarray, steps_to_half: float) -> np.ndarray:
 @njit(cache=True)
 def tallies(s: kernel.State, steps_to_half: float) -> np.ndarray:
     """A run's tallies (removed, invite steps, graze steps, full robots, steps to half)."""
-    return _tallies(tally, steps_to_half)
+    return _tallies(s.tally, steps_to_half)
 
 
 @njit(cache=True)
 def simulate_run(p: Params, bp: BodyParams, seed: int, run: int, curve: np.ndarray) -> np.ndarray:
     """One run of the body model (kernel.simulate_run with stages 1 and 2 replaced).
 
-    The State and Extra are taken apart once, and neither tuple is used again: a tuple alive
-    across the loop (or handed to a function in it, even one that runs only when recording)
-    makes Numba take and drop a reference to every array around each stage. The stages are
-    inlined (a call of a compiled function takes and drops a reference to each array it is
-    handed), and each call has at most 30 arguments (CPython passes more as one tuple, which
-    Numba cannot inline).
+    The State and Extra are taken apart once and neither tuple is used in the loop (the
+    recording of record_run is a function of its own, so that this loop carries none of it).
+    The stages themselves are called, not inlined: inlined into this loop they took 10 % more
+    time (measured), their references to the arrays no longer pruned.
     """
     key = run_key(seed, run)
     s = initial_state(p, bp, key)
@@ -1179,38 +1177,21 @@ def simulate_run(p: Params, bp: BodyParams, seed: int, run: int, curve: np.ndarr
     ) = e  # fmt: skip
     for t in range(p.steps):
         heard = tally[T_INVITERS] > 0
-        if heard:
-            kernel.bin_inviters(
-                p, x, y, inviting, invite_reps, graze_start, graze_items, invite_start,
-                invite_items,
-            )  # fmt: skip
-        if bp.grid_on:
-            bin_bodies(bp, x, y, body_start, body_items, geo)
-        if heard:
-            listen(p, bp, x, y, behaviour, target_x, target_y, invite_start, invite_items, key, t)
-        elif not p.commit:
-            kernel.lose_signal(p, 0, p.robots, behaviour)
-        steer(
-            p, bp, x, y, behaviour, target_x, target_y, head_x, head_y, move_x, move_y, arrive,
-            body_start, body_items, geo, close_items, close_at, close_n, key, t,
+        _before_move(
+            p, bp, key, t, x, y, behaviour, target_x, target_y, inviting, invite_reps,
+            graze_start, graze_items, invite_start, invite_items, heard, head_x, head_y,
+            move_x, move_y, arrive, body_start, body_items, geo, close_items, close_at, close_n,
+            near,
         )  # fmt: skip
         resolve(
             bp, x, y, target_x, target_y, move_x, move_y, arrive, body_start, body_items, geo,
             close_items, close_at, close_n, near,
         )  # fmt: skip
-        detect(
-            p, bp, x, y, behaviour, patch, target_x, target_y, prey_x, prey_y, prey_left,
-            patch_cell_start, patch_cell_items, key, t,
+        _after_move(
+            p, bp, key, t, x, y, behaviour, patch, target_x, target_y, prey_x, prey_y,
+            prey_left, patch_cell_start, patch_cell_items, load, grazed, demand, tally,
+            graze_start, graze_items, hunger, loneliness, inviting, near_start, near_items,
         )  # fmt: skip
-        kernel.graze(
-            p, key, t, behaviour, load, grazed, patch, prey_left, demand, tally, graze_start,
-            graze_items,
-        )  # fmt: skip
-        kernel.emotions_and_invites(
-            p, 0, p.robots, behaviour, grazed, hunger, loneliness, inviting, x, y, patch,
-            near_start, near_items, graze_start, graze_items,
-        )  # fmt: skip
-        kernel.tally_invites(p, inviting, tally, graze_start, graze_items)
         curve[t] = tally[T_REMOVED]
         if steps_to_half < 0 and tally[T_REMOVED] >= half:
             steps_to_half = t + 1.0
