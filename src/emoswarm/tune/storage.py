@@ -77,7 +77,18 @@ class ExclusiveStorage(InMemoryStorage):
                 raise RuntimeError(f"trial numbers of study '{study_name}' are not contiguous")
             self._ids[tid] = t._trial_id
             self._written[tid] = _rows(super().get_trial(tid))
-        self._dirty: dict[int, None] = {}  # trials changed since the last flush, in order
+        # The trials changed since the last flush, in order, each with what changed in it: a set
+        # of (table, key) (("trial", None): its row; ("values", None): all its values), or None
+        # for a new trial (all its rows). A flush builds the rows of what changed only.
+        self._dirty: dict[int, set[tuple[str, Any]] | None] = {}
+        # the flush's connection: the pool's SQLite connection, held (see flush)
+        self._con: Any = None
+
+    def _mark(self, trial_id: int, table: str, key: Any = None) -> None:
+        if trial_id not in self._dirty:
+            self._dirty[trial_id] = {(table, key)}
+        elif (keys := self._dirty[trial_id]) is not None:
+            keys.add((table, key))
 
     def backend_trial_id(self, trial_id: int) -> int:
         """The id in the backend of a written trial."""
@@ -116,29 +127,30 @@ class ExclusiveStorage(InMemoryStorage):
         distribution: BaseDistribution,
     ) -> None:
         super().set_trial_param(trial_id, param_name, param_value_internal, distribution)
-        self._dirty[trial_id] = None
+        self._mark(trial_id, "params", param_name)
 
     def set_trial_state_values(
         self, trial_id: int, state: TrialState, values: Sequence[float] | None = None
     ) -> bool:
         changed = super().set_trial_state_values(trial_id, state, values)
         if changed:
-            self._dirty[trial_id] = None
+            self._mark(trial_id, "trial")
+            self._mark(trial_id, "values")
         return changed
 
     def set_trial_intermediate_value(
         self, trial_id: int, step: int, intermediate_value: float
     ) -> None:
         super().set_trial_intermediate_value(trial_id, step, intermediate_value)
-        self._dirty[trial_id] = None
+        self._mark(trial_id, "steps", step)
 
     def set_trial_user_attr(self, trial_id: int, key: str, value: Any) -> None:
         super().set_trial_user_attr(trial_id, key, value)
-        self._dirty[trial_id] = None
+        self._mark(trial_id, "user", key)
 
     def set_trial_system_attr(self, trial_id: int, key: str, value: Any) -> None:
         super().set_trial_system_attr(trial_id, key, value)
-        self._dirty[trial_id] = None
+        self._mark(trial_id, "system", key)
 
     # ------------------------------------------------------------------ the database
 
@@ -151,37 +163,77 @@ class ExclusiveStorage(InMemoryStorage):
         if not self._dirty:
             return
         ids: dict[int, int] = {}
-        written: dict[int, dict[str, Any]] = {}
+        written: list[tuple[int, str, Any, dict[str, Any] | None]] = []  # applied once committed
+        full: dict[int, dict[str, Any]] = {}  # the rows of the new trials
         gone: dict[str, list[tuple[int, Any]]] = {name: [] for name in _TABLES}
         new: dict[str, list[dict[str, Any]]] = {name: [] for name in _TABLES}
         sql = self._sql
-        with self._backend.engine.begin() as conn:
-            cur = conn.connection.dbapi_connection.cursor()
-            for tid in self._dirty:
+        con = self._connection()
+        cur = con.cursor()
+        try:
+            cur.execute("begin")
+            for tid, keys in self._dirty.items():
                 t = super().get_trial(tid)
-                now = written[tid] = _rows(t)
-                before = self._written.get(tid)
-                if before is None:
-                    bid = ids[tid] = self._insert_trial(cur, t, now["trial"])
-                    before = {name: {} for name in _TABLES}
-                else:
-                    bid = self._ids[tid]
-                    if before["trial"] != now["trial"]:
-                        self._update_trial(cur, t, bid, before["trial"]["state"], now["trial"])
-                for name in _TABLES:
-                    old, rows = before[name], now[name]
-                    changed = [k for k, row in rows.items() if old.get(k) != row]
-                    gone[name] += [(bid, k) for k in old if k not in rows or k in changed]
-                    new[name] += [{"trial_id": bid, **rows[k]} for k in changed]
+                if keys is None:  # a new trial: all its rows
+                    rows = full[tid] = _rows(t)
+                    bid = ids[tid] = self._insert_trial(cur, t, rows["trial"])
+                    for name in _TABLES:
+                        new[name] += [{"trial_id": bid, **row} for row in rows[name].values()]
+                    continue
+                before = self._written[tid]
+                bid = self._ids[tid]
+                for name, key in keys:
+                    if name == "trial":
+                        now = _trial_row(t)
+                        if before["trial"] != now:
+                            self._update_trial(cur, t, bid, before["trial"]["state"], now)
+                            written.append((tid, "trial", None, now))
+                        continue
+                    if name == "values":  # all of them (a trial's values are set at once)
+                        now_rows = _value_rows(t)
+                        changes = [(k, now_rows.get(k)) for k in before["values"].keys() | now_rows]
+                    else:
+                        changes = [(key, _ROW[name](t, key))]
+                    for k, row in changes:
+                        old = before[name].get(k)
+                        if old == row:
+                            continue
+                        if old is not None:
+                            gone[name].append((bid, k))
+                        if row is not None:
+                            new[name].append({"trial_id": bid, **row})
+                        written.append((tid, name, k, row))
             for name in _TABLES:
                 if gone[name]:
                     rows = [{"b_trial_id": b, "b_key": k} for b, k in gone[name]]
                     sql[f"delete {name}"].run(cur, rows)
                 if new[name]:
                     sql[f"insert {name}"].run(cur, new[name])
+            con.commit()
+        except BaseException:
+            con.rollback()
+            raise
+        finally:
+            cur.close()
         self._ids |= ids
-        self._written |= written
+        self._written |= full
+        for tid, name, k, row in written:
+            if name == "trial":
+                self._written[tid]["trial"] = row
+            elif row is None:
+                del self._written[tid][name][k]
+            else:
+                self._written[tid][name][k] = row
         self._dirty = {}
+
+    def _connection(self) -> Any:
+        """The SQLite connection of the flushes: one of the backend's pool, checked out once and
+        held (a checkout and SQLAlchemy's transaction per flush cost about 0.1 ms), in Python's
+        sqlite3 transaction handling: each flush is one explicit transaction, committed or
+        rolled back before it returns, so nothing is held between flushes."""
+        if self._con is None:
+            self._con = self._backend.engine.raw_connection()
+        return self._con.driver_connection
 
     def _update_trial(
         self, cur: Any, t: FrozenTrial, bid: int, was: TrialState, columns: dict[str, Any]
@@ -304,48 +356,109 @@ def _statements(dialect: Any) -> dict[str, _Statement]:
     return out
 
 
-# The trial model's attributes behind its time columns: Optuna's model converts a FrozenTrial's
-# local time to what it stores (naive UTC since Optuna 5) through its own properties.
-_TIME_KEYS = {
-    col: inspect(models.TrialModel).get_property_by_column(_TRIALS.c[col]).key
-    for col in ("datetime_start", "datetime_complete")
+_TIME_COLUMNS = ("datetime_start", "datetime_complete")  # also FrozenTrial's and the model's
+
+
+class _Times:
+    """Stands in for a trial's row to Optuna's own conversion of its times (the setters of
+    ``TrialModel``'s properties: a FrozenTrial's local time to the naive UTC it stores since
+    Optuna 5), without an instance of the ORM's instrumented class (0.1 ms a trial)."""
+
+    # the model's attributes behind the time columns, which the setters write
+    __slots__ = tuple(
+        inspect(models.TrialModel).get_property_by_column(_TRIALS.c[col]).key
+        for col in _TIME_COLUMNS
+    )
+
+
+_TIME_SETTERS = {
+    col: (getattr(models.TrialModel, col).fset, slot)
+    for col, slot in zip(_TIME_COLUMNS, _Times.__slots__, strict=True)
 }
 
 
 def _stored_times(t: FrozenTrial) -> dict[str, datetime | None]:
     """A trial's times as the RDB storage stores them (Optuna's model does the conversion)."""
-    row = models.TrialModel()
-    row.datetime_start = t.datetime_start
-    row.datetime_complete = t.datetime_complete
-    return {col: getattr(row, key) for col, key in _TIME_KEYS.items()}
+    row = _Times()
+    out = {}
+    for col, (setter, slot) in _TIME_SETTERS.items():
+        setter(row, getattr(t, col))
+        out[col] = getattr(row, slot)
+    return out
+
+
+def _trial_row(t: FrozenTrial) -> dict[str, Any]:
+    return {"state": t.state, **_stored_times(t)}
+
+
+_DIST_JSON: dict[int, tuple[BaseDistribution, str]] = {}  # id -> (distribution, its JSON)
+
+
+def _distribution_json(d: BaseDistribution) -> str:
+    """``distribution_to_json(d)``, once per distribution object (the loop passes the same
+    objects to every ask; the entry holds the object, so its id is not reused)."""
+    hit = _DIST_JSON.get(id(d))
+    if hit is None or hit[0] is not d:
+        if len(_DIST_JSON) > 4096:
+            _DIST_JSON.clear()
+        hit = _DIST_JSON[id(d)] = (d, distribution_to_json(d))
+    return hit[1]
+
+
+def _param_row(t: FrozenTrial, k: str) -> dict[str, Any] | None:
+    d = t.distributions.get(k)
+    if d is None:
+        return None
+    return {
+        "param_name": k,
+        "param_value": d.to_internal_repr(t.params[k]),
+        "distribution_json": _distribution_json(d),
+    }
+
+
+_stored_value = models.TrialValueModel.value_to_stored_repr
+_stored_step = models.TrialIntermediateValueModel.intermediate_value_to_stored_repr
+
+
+def _value_rows(t: FrozenTrial) -> dict[int, dict[str, Any]]:
+    out = {}
+    for i, v in enumerate(t.values or []):
+        stored, kind = _stored_value(v)
+        out[i] = {"objective": i, "value": stored, "value_type": kind}
+    return out
+
+
+def _step_row(t: FrozenTrial, i: int) -> dict[str, Any] | None:
+    if i not in t.intermediate_values:
+        return None
+    stored, kind = _stored_step(t.intermediate_values[i])
+    return {"step": i, "intermediate_value": stored, "intermediate_value_type": kind}
+
+
+def _user_row(t: FrozenTrial, k: str) -> dict[str, Any] | None:
+    if k not in t.user_attrs:
+        return None
+    return {"key": k, "value_json": json.dumps(t.user_attrs[k])}
+
+
+def _system_row(t: FrozenTrial, k: str) -> dict[str, Any] | None:
+    if k not in t.system_attrs:
+        return None
+    return {"key": k, "value_json": json.dumps(t.system_attrs[k])}
+
+
+# One child row of a trial by its key (None: the trial has none under that key).
+_ROW = {"params": _param_row, "steps": _step_row, "user": _user_row, "system": _system_row}
 
 
 def _rows(t: FrozenTrial) -> dict[str, Any]:
     """Trial ``t`` as the rows of the RDB schema: the trial's columns, and per child table
     the column values (without ``trial_id``) by key."""
-    stored_value = models.TrialValueModel.value_to_stored_repr
-    stored_step = models.TrialIntermediateValueModel.intermediate_value_to_stored_repr
-
-    def value(v: float) -> dict[str, Any]:
-        stored, kind = stored_value(v)
-        return {"value": stored, "value_type": kind}
-
-    def step(v: float) -> dict[str, Any]:
-        stored, kind = stored_step(v)
-        return {"intermediate_value": stored, "intermediate_value_type": kind}
-
     return {
-        "trial": {"state": t.state, **_stored_times(t)},
-        "params": {
-            k: {
-                "param_name": k,
-                "param_value": d.to_internal_repr(t.params[k]),
-                "distribution_json": distribution_to_json(d),
-            }
-            for k, d in t.distributions.items()
-        },
-        "values": {i: {"objective": i, **value(v)} for i, v in enumerate(t.values or [])},
-        "steps": {i: {"step": i, **step(v)} for i, v in t.intermediate_values.items()},
-        "user": {k: {"key": k, "value_json": json.dumps(v)} for k, v in t.user_attrs.items()},
-        "system": {k: {"key": k, "value_json": json.dumps(v)} for k, v in t.system_attrs.items()},
+        "trial": _trial_row(t),
+        "params": {k: _param_row(t, k) for k in t.distributions},
+        "values": _value_rows(t),
+        "steps": {i: _step_row(t, i) for i in t.intermediate_values},
+        "user": {k: _user_row(t, k) for k in t.user_attrs},
+        "system": {k: _system_row(t, k) for k in t.system_attrs},
     }
