@@ -535,6 +535,21 @@ def spent_s(study: Any, but: str | None = None) -> float:
     return sum(last.values())
 
 
+def _teller() -> Callable[[Any, Any, list[float]], None]:
+    """``Study.tell`` without the deep copy of the told trial that it returns (the loop never
+    uses it; 0.05 to 0.1 ms a trial): Optuna's own ``_tell_with_warning``, which ``tell`` calls
+    and then copies, where this Optuna has it; else ``Study.tell``."""
+    try:
+        from optuna.study._tell import _tell_with_warning
+    except ImportError:  # another Optuna: its public tell
+        return lambda study, trial, values: study.tell(trial, values)
+
+    def tell(study: Any, trial: Any, values: list[float]) -> None:
+        _tell_with_warning(study=study, trial=trial, value_or_values=values)
+
+    return tell
+
+
 def _loop(
     plan: TunePlan,
     study: Any,
@@ -557,10 +572,12 @@ def _loop(
     from tqdm.auto import tqdm
 
     dists = {p.key: p.distribution() for p in plan.params}
+    tell = _teller()
     spec = plan.spec
     me = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
     beat = store.get_heartbeat_interval() is not None
     inflight: deque[tuple[Any, list, list, float]] = deque()
+    told_futures: list = []  # the futures of the trial told last, released after the next ask
     told = 0
     overhead = 0.0  # seconds spent in Optuna (ask, tell, storage), for the benchmark
     overhead_cpu = 0.0  # the same as CPU time of this thread
@@ -637,6 +654,12 @@ def _loop(
                         for i, (c, h) in enumerate(cells)
                     ]
                     inflight.append((trial, cells, futures, time.monotonic()))
+                # The futures of the last trial told are let go only now, after the next trial's
+                # runs were submitted: the scheduler's work on them (in this process with an
+                # in-process client or a LocalCluster) then overlaps the wait, not the ask.
+                for f in told_futures:
+                    f.release()
+                told_futures = []
                 o0, c0 = time.perf_counter(), time.thread_time()
                 _flush(study)  # a result told and no trial asked after it: written now
                 overhead += time.perf_counter() - o0
@@ -655,13 +678,12 @@ def _loop(
                             for t in [trial, *(x[0] for x in inflight)]:
                                 store.record_heartbeat(t._trial_id)
                 tables = [f.result() for f in futures]
-                for f in futures:
-                    f.release()
+                told_futures = futures
                 values = metrics([m for m, _ in plan.metrics], tables, [c for c, _ in cells])
                 o0, c0 = time.perf_counter(), time.thread_time()
                 trial.set_user_attr("metrics", values | {"simulate_s": time.monotonic() - t0})
                 trial.set_user_attr("search_s", time.monotonic() - start)
-                study.tell(trial, [values[name] for name, _ in plan.objectives])
+                tell(study, trial, [values[name] for name, _ in plan.objectives])
                 overhead += time.perf_counter() - o0
                 overhead_cpu += time.thread_time() - c0
                 told += 1
