@@ -171,6 +171,9 @@ def make_sampler(plan: TunePlan, start: int = 0) -> Any:
     seed = int(np.random.SeedSequence([plan.spec.sampler_seed, start]).generate_state(1)[0])
     kind = plan.spec.sampler
     if kind == "tpe":
+        from emoswarm.tune.tpefast import install
+
+        install()  # TPE's log_ndtr compiled, the same doubles (emoswarm.tune.tpefast)
         return optuna.samplers.TPESampler(seed=seed, constant_liar=plan.spec.parallel > 1)
     if kind == "nsga2":
         size = max(4, min(50, plan.spec.trials // 4))
