@@ -1,6 +1,6 @@
-"""TPE's log_ndtr compiled (emoswarm.tune.tpefast): the same doubles as Optuna's own, bit for
-bit, on the branches' edges and a million draws; the same errors; and a TPE search asks the
-same trials with it as without it."""
+"""TPE's log_ndtr and erf compiled (emoswarm.tune.tpefast): the same doubles as Optuna's own,
+bit for bit, on the branches' edges and a million draws; the same errors; and a TPE search asks
+the same trials with them as without them."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import numpy as np
 import optuna
 import pytest
 from optuna.distributions import FloatDistribution
-from optuna.samplers._tpe import _truncnorm
+from optuna.samplers._tpe import _erf, _truncnorm
 
 from emoswarm.tune import tpefast
 
@@ -35,6 +35,21 @@ def test_the_same_doubles_as_optunas_log_ndtr():
     assert any(v**2 != v * v for v in x[x <= -20].tolist())
 
 
+def test_the_same_doubles_as_optunas_erf():
+    rng = np.random.default_rng(8)
+    for scale in (0.3, 1.0, 3.0, 10.0):
+        x = rng.normal(0, scale, (1999,))  # Optuna's loop of math.erf (below 2000 values)
+        assert tpefast.same_doubles(tpefast.erf(x), _erf.erf(x))
+    x = np.concatenate([tpefast.probes(), rng.normal(0, 2, 200_000)])
+    for chunk in np.array_split(x, 200):
+        assert tpefast.same_doubles(tpefast.erf(chunk), _erf.erf(chunk))
+    big = rng.normal(0, 2, (50, 60))  # from 2000 values on: Optuna's own NumPy erf
+    assert tpefast.same_doubles(tpefast.erf(big), _erf.erf(big))
+    small = rng.normal(0, 2, (3, 24))
+    assert tpefast.erf(small).shape == (3, 24) and tpefast.erf(np.empty((0, 3))).shape == (0, 3)
+    assert tpefast.same_doubles(tpefast.erf(small), _erf.erf(small))
+
+
 def test_shapes_and_an_overflowing_square():
     x = np.array([[1.0, -30.0], [7.0, -math.inf]])
     got = tpefast.log_ndtr(x)
@@ -47,7 +62,7 @@ def test_shapes_and_an_overflowing_square():
 
 def test_install_puts_it_in_optunas_module():
     assert tpefast.install()
-    assert _truncnorm._log_ndtr is tpefast.log_ndtr
+    assert _truncnorm._log_ndtr is tpefast.log_ndtr and _truncnorm.erf is tpefast.erf
     assert tpefast.install()  # once per process
 
 
@@ -74,4 +89,5 @@ def test_tpe_asks_the_same_trials(monkeypatch):
     assert tpefast.install()
     fast = _search()
     monkeypatch.setattr(_truncnorm, "_log_ndtr", tpefast._optuna_log_ndtr)
+    monkeypatch.setattr(_truncnorm, "erf", tpefast._optuna_erf)
     assert _search() == fast

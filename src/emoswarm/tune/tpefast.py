@@ -1,20 +1,23 @@
-"""A compiled ``log_ndtr`` for Optuna's TPE sampler, bit for bit the same as Optuna's own.
+"""Two of Optuna's TPE functions compiled by Numba, bit for bit the same as Optuna's own.
 
-TPE samples its candidates through the inverse CDF of truncated Gaussians
-(``optuna.samplers._tpe._truncnorm``): a Newton iteration whose every step evaluates
-``log(ndtr(x))`` element by element in Python (``np.frompyfunc`` over ``_log_ndtr_single``),
-some 300 calls of a Python function per ask, about a quarter of TPE's sampling time.
-:func:`log_ndtr` is that function compiled by Numba, statement for statement: the same IEEE
-double operations in the same order (no fast-math, so no reassociation or fused multiply-add)
-and the same C library functions (``math.erf`` and ``math.erfc`` call the C library's ``erf``
-and ``erfc`` in CPython 3.11 as in Numba; ``math.log`` its ``log``), the constants computed by
-Python as Optuna's module computes them. So every value is the same double, and TPE asks the
-same trials (tests/test_tune_tpefast.py compares the two on edge cases and a million draws, and a
-fixed sampler seed's trials).
+TPE samples its candidates through the inverse CDF of truncated Gaussians and scores them with
+their densities (``optuna.samplers._tpe._truncnorm``). Two of its functions are Python loops
+over the elements of small arrays: ``_log_ndtr`` (``np.frompyfunc`` over ``_log_ndtr_single``,
+evaluated at every step of a Newton iteration, some 300 calls per ask) and ``erf`` below 2000
+values (``math.erf`` of each, in a list). They were about a fifth of an ask's CPU time (0.3 to
+0.4 ms of 2.7 on a loaded two-core machine). :func:`log_ndtr` and :func:`erf` are the same
+statements compiled: the same IEEE double operations in the same order (no fast-math, so
+neither reassociation nor fused multiply-adds), the same C library functions (``math.erf``,
+``math.erfc`` and ``math.log`` call the C library's ``erf``, ``erfc`` and ``log``, as Numba
+does; Python's ``a**2`` is its ``pow(a, 2.0)``, which is not always ``a * a``, so the exponent
+reaches the compiled code at run time, where LLVM cannot make it a multiplication), and the
+constants computed by Python as Optuna's module computes them. So every value is the same
+double, and TPE asks the same trials: tests/test_tune_tpefast.py compares them with Optuna's
+on the branches' edges and a million draws, and a seeded search's trials with and without.
 
-:func:`install` puts it in Optuna's module in place of ``_log_ndtr`` after checking it against
-Optuna's own function on probe values (edge cases and draws from the ranges TPE uses); with
-another Optuna whose module differs, or on any mismatch, it leaves Optuna as it is.
+:func:`install` (called by :func:`emoswarm.tune.run.make_sampler` for TPE) puts them in
+Optuna's module after checking them against Optuna's own on :func:`probes`; with an Optuna
+whose functions differ, or on any mismatch, it leaves Optuna as it is.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ import sys
 import numpy as np
 from numba import njit
 
-__all__ = ["install", "log_ndtr"]
+__all__ = ["erf", "install", "log_ndtr"]
 
 # Optuna's constants, computed by Python as its module computes them
 _SQRT2 = 2**0.5
@@ -92,6 +95,31 @@ def _log_ndtr_flat(a: np.ndarray, two: float) -> tuple[np.ndarray, bool]:
 
 
 _optuna_log_ndtr = None  # Optuna's own, once installed
+_optuna_erf = None
+
+
+@njit(cache=True)
+def _erf_flat(x: np.ndarray) -> np.ndarray:
+    out = np.empty(x.size)
+    for i in range(x.size):
+        out[i] = math.erf(x[i])
+    return out
+
+
+def erf(x: np.ndarray) -> np.ndarray:
+    """``optuna.samplers._tpe._erf.erf``, which below 2000 values is ``math.erf`` of each in a
+    Python loop: that loop compiled (the C library's ``erf``, as ``math.erf``); from 2000
+    values on, Optuna's own (its NumPy port of FreeBSD's erf)."""
+    if x.size >= 2000:
+        return (_optuna_erf or _reference_erf)(x)
+    x = np.asarray(x, dtype=float)
+    return _erf_flat(x.ravel()).reshape(x.shape)
+
+
+def _reference_erf(x: np.ndarray) -> np.ndarray:
+    from optuna.samplers._tpe._erf import erf
+
+    return erf(x)
 
 
 def log_ndtr(a: np.ndarray) -> np.ndarray:
@@ -132,9 +160,10 @@ def same_doubles(a: np.ndarray, b: np.ndarray) -> bool:
 
 
 def install() -> bool:
-    """Put :func:`log_ndtr` in place of Optuna's ``_log_ndtr`` (once per process), after
-    checking that both give the same doubles on :func:`probes`; True when it is in place."""
-    global _optuna_log_ndtr
+    """Put :func:`log_ndtr` and :func:`erf` in place of Optuna's ``_log_ndtr`` and ``erf`` in
+    ``optuna.samplers._tpe._truncnorm`` (once per process), after checking that each gives the
+    same doubles as Optuna's on :func:`probes`; True when they are in place."""
+    global _optuna_log_ndtr, _optuna_erf
     import warnings
 
     try:
@@ -142,15 +171,17 @@ def install() -> bool:
     except ImportError:
         return False
     if _optuna_log_ndtr is not None:
-        return _truncnorm._log_ndtr is log_ndtr
-    theirs = getattr(_truncnorm, "_log_ndtr", None)
-    if theirs is None:
+        return _truncnorm._log_ndtr is log_ndtr and _truncnorm.erf is erf
+    theirs = getattr(_truncnorm, "_log_ndtr", None), getattr(_truncnorm, "erf", None)
+    if None in theirs:
         return False
     x = probes()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # NaN's invalid-value warning
-        if not same_doubles(theirs(x), log_ndtr(x)):
+        if not same_doubles(theirs[0](x), log_ndtr(x)):
             return False
-    _optuna_log_ndtr = theirs
-    _truncnorm._log_ndtr = log_ndtr
+        if not all(same_doubles(theirs[1](v), erf(v)) for v in (x, x[:7].reshape(1, 7))):
+            return False
+    _optuna_log_ndtr, _optuna_erf = theirs
+    _truncnorm._log_ndtr, _truncnorm.erf = log_ndtr, erf
     return True
