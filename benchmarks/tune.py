@@ -8,14 +8,19 @@ trial, TPE, two trials in flight, SQLite in a temporary folder):
 
 Optuna's share is the time the client spends in ``ask``/``tell`` and the storage's writes,
 over the wall time of the search (goal: under 5 %); its CPU share is the client thread's CPU
-time there over that plus a trial's simulation CPU time. Each set-up is run three times and the
+time there (``time.thread_time``) over that plus a trial's simulation CPU time. All of
+Optuna's work, the storage's writes included, runs in that thread, so its CPU time is all of
+Optuna's CPU time; the Dask futures of a told trial are released after the next trial's runs
+are submitted (outside these figures, as before). Each set-up is run three times and the
 medians are given (``--quick``: once). Workers are warmed (Numba compiled) before the clock
 starts, and so is the client: one short search first, so that the one-off costs of a process's
 first search (imports, SQLAlchemy compiling its statements: ``first_search_extra_ms``, once
 per ``emoswarm tune`` call) are not spread over the trials of whichever set-up runs first (they
 were, before 0.2.x: the in-process row carried them). The bound: the same ask-and-tell loop on
 Optuna's ``InMemoryStorage``, no database at all (``optuna_bound_cpu_ms_per_trial``: what TPE
-itself costs). ``python benchmarks/tune.py [--quick]`` prints the figures as JSON.
+itself costs; its sampler from ``make_sampler``, so with the compiled functions of
+``emoswarm.tune.tpefast`` since 0.2.x, as in the search). ``python benchmarks/tune.py
+[--quick]`` prints the figures as JSON.
 """
 
 from __future__ import annotations

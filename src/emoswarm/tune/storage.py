@@ -9,20 +9,28 @@ sampling itself).
 
 :class:`ExclusiveStorage` is an :class:`optuna.storages.InMemoryStorage` loaded with the
 study's trials, which Optuna's ``ask`` and ``tell`` use as they would any storage; it remembers
-which trials changed, and :meth:`ExclusiveStorage.flush` writes them to the database in one
-transaction, through Optuna's own table models (``optuna.storages._rdb.models``): the rows of a
-new trial are inserted, and of a changed one the trial's row and the parameters, values and
-attributes that differ from what was last written. The statements are compiled once by
-SQLAlchemy from those models and run on the SQLite connection itself (``_Statement``), with
-each value converted by SQLAlchemy's own bind processor of its column: through
+which trials changed and what in each (the trial's row, which parameter, attribute or step),
+and :meth:`ExclusiveStorage.flush` writes them to the database in one transaction, through
+Optuna's own table models (``optuna.storages._rdb.models``): the rows of a new trial are
+inserted, and of a changed one the trial's row and the parameters, values and attributes that
+changed and differ from what was last written; only those rows are built (a trial's times are
+converted by the setters of Optuna's model on a stand-in, not an ORM instance, and each
+distribution's JSON is made once). The flushes run on one connection of the backend's pool,
+checked out once and held, each in an explicit transaction committed before it returns (a
+checkout and SQLAlchemy's transaction per flush cost about 0.1 ms). The statements are compiled
+once by SQLAlchemy from those models and run on the SQLite connection itself (``_Statement``),
+with each value converted by SQLAlchemy's own bind processor of its column: through
 ``Connection.execute`` SQLAlchemy's work per statement was most of a flush (0.8 against 0.4 ms
 of CPU per trial, alone; benchmarks/RESULTS.md). SQLite only: the folder's own storage is an
-SQLite file, and a shared server is used through Optuna's RDB storage. The loop flushes after each ``ask`` (before
-the trial's runs are submitted) and after each ``tell``, so the database holds every trial that
-runs and every result told, as when Optuna wrote each change itself: a killed client leaves its
-trials in flight RUNNING and loses nothing told. Study attributes are written at once. The
-database is read back by Optuna's own RDB storage (resume, files, optuna-dashboard); a test
-checks that it reads what was written, field by field.
+SQLite file, and a shared server is used through Optuna's RDB storage. The loop flushes after
+each ``ask`` (before the trial's runs are submitted: one transaction with the result told just
+before it) and, when no ask follows a ``tell``, before it waits, so the database holds every
+trial that runs and every result told before anything depends on it, as when Optuna wrote each
+change itself: a killed client leaves its trials in flight RUNNING and loses nothing told
+(nothing is deferred beyond these points; a refused or interrupted flush is rolled back and its
+changes stay queued). Study attributes are written at once. The database is read back by
+Optuna's own RDB storage (resume, files, optuna-dashboard); a test checks that it reads what
+was written, field by field.
 """
 
 from __future__ import annotations
