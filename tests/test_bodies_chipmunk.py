@@ -94,7 +94,11 @@ def test_neither_engine_pushes_a_searching_robot():
     arrive = np.zeros(2, np.bool_)
     near = np.zeros(27, np.int32)
     # No lists from steer (close_at = -1): resolve asks the grid itself.
-    close_items, close_at, close_n = np.zeros(96, np.int32), np.full(2, -1, np.int32), np.zeros(2, np.int32)
+    close_items, close_at, close_n = (
+        np.zeros(96, np.int32),
+        np.full(2, -1, np.int32),
+        np.zeros(2, np.int32),
+    )
     bodies.resolve(
         bp, kx, ky, kx.copy(), ky.copy(), mx, my, arrive, table, items, geo, close_items,
         close_at, close_n, near,
