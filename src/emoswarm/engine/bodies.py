@@ -12,7 +12,8 @@ owns that model, as options of the same engine (MODEL.md, "Robots with bodies"):
   and shut-down robots do not move: they stay where they stopped, as obstacles. A patch holds only as many grazers as fit on it;
   the others queue around it, bumping and sliding, until one of them reaches the disc.
 - ``robots.max_turn``: the heading (a unit vector, turned by rotation) changes by at most this
-  much per step; random search is a correlated walk (uniform turn in [-max_turn, max_turn]);
+  much per step; random search is a correlated walk (uniform turn in [-max_turn, max_turn],
+  its cosine and sine from rng.turn: no libm call);
   directed search turns toward its target by at most max_turn, turning on the spot while the
   target is further round than that.
 - ``robots.avoidance_range``: a searching robot that senses a body ahead (within 90 degrees of
@@ -36,8 +37,8 @@ All extra draws come from the counter-based stream under new stream ids (``rng.S
 runs the point kernel itself (``engine.run_batch``); with radius 0, max_turn pi and no noise
 this module's step equals the point kernel's exactly (tests/test_bodies.py checks both).
 
-A step here is the kernel's step with stages 1 and 2 replaced: :func:`plan` (listen, choose
-heading and displacement), :func:`resolve` (move without overlap; ``engine/chipmunk.py`` does
+A step here is the kernel's step with stages 1 and 2 replaced: :func:`listen` (who hears
+whom), :func:`steer` (heading and displacement), :func:`resolve` (move without overlap; ``engine/chipmunk.py`` does
 this part with pymunk instead), :func:`detect` (with the detect probability); then the
 kernel's own stages ``graze``, ``emotions_and_invites`` and ``tally_invites``. With any
 heading allowed (max_turn >= pi) a random-search step is the kernel's: the unit vector
@@ -110,7 +111,7 @@ MAX_BODY_CELLS = 1 << 22
 #: Rows of the body grid are hashed, columns are not: the cells (gx - 1 .. gx + 1, gy) are three
 #: consecutive buckets, so a query reads three ranges of the bucket lists, not nine.
 ROW_HASH = 0x9E3779B1
-#: The bodies near each searching robot are listed once per step (plan), for at most this many
+#: The bodies near each searching robot are listed once per step (steer), for at most this many
 #: per robot on average; a robot whose list does not fit is served from the grid instead.
 CLOSE_PER_ROBOT = 16
 _TO_UNIT = 1.0 / 9007199254740992.0
@@ -137,7 +138,7 @@ class BodyParams(NamedTuple):
     grid_on: bool  # bodies or avoidance: the robots are binned every step
     reach: float  # the body grid's cell edge is at least this
     cells: int  # buckets of the body grid's hash table (a power of two)
-    close2: float  # squared distance (at the step's start) within which plan lists a body
+    close2: float  # squared distance (at the step's start) within which steer lists a body
 
 
 # --------------------------------------------------------------------------- set-up (Python)
@@ -444,7 +445,7 @@ def _gather(
     return k - at if k <= cap else -1
 
 
-# --------------------------------------------------------------------------- stage 1a: plan
+# --------------------------------------------------------------------------- stage 1a, 1b: listen, steer
 
 
 @njit(inline="always", cache=True)
@@ -752,7 +753,7 @@ def steer(
             move_y[i] = l * uy
 
 
-# --------------------------------------------------------------------------- stage 1b: move
+# --------------------------------------------------------------------------- stage 1c: move (resolve)
 
 
 @njit(inline="always", cache=True)
@@ -872,7 +873,7 @@ def resolve(
 
     Every move keeps the mover clear of every other body where that body is now, so no two
     bodies ever overlap (beyond rounding). A robot's whole path stays within one step of
-    where it was binned, so the bodies plan listed near it (or the 3 x 3 cells around its
+    where it was binned, so the bodies steer listed near it (or the 3 x 3 cells around its
     start, where its list did not fit) hold every body it can touch.
     """
     bodies = bp.radius > 0.0
@@ -896,7 +897,7 @@ def resolve(
             lo = close_at[i]
             if lo >= 0:
                 hi = lo + close_n[i]
-            else:  # plan's lists were full: ask the grid, into the scratch after them
+            else:  # steer's lists were full: ask the grid, into the scratch after them
                 lo = cap
                 hi = cap + _gather(
                     close2, x, y, i, start, items, inv, mask, close_items, cap, lo + scratch
@@ -1012,7 +1013,7 @@ class Extra(NamedTuple):
     near: np.ndarray  # int32[9 robots + 9], scratch: the bodies a mover's slide can meet
     geo: np.ndarray  # float64[6], scratch: the body grid's 1 / cell edge and bucket mask
     close_items: np.ndarray  # int32[robots * min(robots, 16) + 64 + 9 robots + 9], scratch
-    close_at: np.ndarray  # int32[robots]: each searcher (plan), -1 where the lists are full
+    close_at: np.ndarray  # int32[robots]: each searcher (steer), -1 where the lists are full
     close_n: np.ndarray  # int32[robots]
 
 
@@ -1105,7 +1106,7 @@ def _after_move(
 
 @njit(cache=True)
 def before_move(p: Params, bp: BodyParams, s: kernel.State, e: Extra, key: uint64, t: int) -> bool:
-    """Bin the inviters and the bodies, then plan every searching robot's move (stage 1a)."""
+    """Bin the inviters and the bodies, listen, and steer every searching robot (stage 1)."""
     heard = s.tally[T_INVITERS] > 0
     _before_move(
         p, bp, key, t, s.x, s.y, s.behaviour, s.target_x, s.target_y, s.inviting,
