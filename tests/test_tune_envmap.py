@@ -130,3 +130,29 @@ def test_environments_end_to_end(tmp_path):
                "--set", "steps=50", "--no-progress"],
     )  # fmt: skip
     assert res.exit_code == 0, res.output
+
+
+def test_environments_share_one_storage_when_given(tmp_path):
+    """--storage holds every environment's study (named after the environment), and no
+    folder gets a study.db of its own; run again, the searches are taken up, not redone."""
+    import optuna
+
+    from emoswarm.tune.envmap import env_study_name
+
+    path = tmp_path / "t.toml"
+    path.write_text(FAMILY)
+    out = tmp_path / "out"
+    url = f"sqlite:///{tmp_path / 'shared.db'}"
+    plan = load_tune(path)
+    with Client(processes=False, n_workers=1, threads_per_worker=2, dashboard_address=":0") as c:
+        run_environments(plan, out, client=c, progress=False, echo=print, storage=url)
+        first = pd.read_parquet(out / "environments.parquet")
+        run_environments(plan, out, client=c, progress=False, echo=print, storage=url)
+    assert not list(out.glob("environments/*/study.db"))
+    names = {s.study_name for s in optuna.study.get_all_study_summaries(url)}
+    labels = ["train-00", "train-01", "train-02", "heldout-03"]
+    assert names == {env_study_name(plan, label) for label in labels}
+    for name in names:
+        study = optuna.load_study(study_name=name, storage=url)
+        assert len(study.trials) == plan.spec.trials  # resumed, not asked again
+    pd.testing.assert_frame_equal(pd.read_parquet(out / "environments.parquet"), first)

@@ -110,6 +110,7 @@ def tune(
                 force=force,
                 progress=progress,
                 echo=click.echo,
+                storage=storage,
             )
         click.echo(
             f"wrote {', '.join(str(f) for f in files)} in {time.perf_counter() - start:.1f} s"

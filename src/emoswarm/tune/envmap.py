@@ -125,7 +125,15 @@ def draw_environments(plan: Any) -> list[dict[str, Any]]:
     return envs
 
 
-def _env_plan(plan: Any, env: dict[str, Any], label: str) -> Any:
+def env_study_name(plan: Any, label: str) -> str:
+    """The study of environment ``label`` in a storage shared by all of them."""
+    return f"{plan.study_name}-{label}"
+
+
+def _env_plan(plan: Any, env: dict[str, Any], label: str, shared: bool = False) -> Any:
+    """The plan of one environment's search; with ``shared`` (one storage for all), its
+    study named by :func:`env_study_name` (in a folder's own SQLite file the name is kept
+    as it was, so that a folder tuned before resumes)."""
     base = plan.scenarios[0].replace(env)
     base = base.replace({"name": f"{plan.scenarios[0].name}-{label}"})
     fp = plan.fingerprint + json.dumps(env, sort_keys=True)
@@ -134,7 +142,10 @@ def _env_plan(plan: Any, env: dict[str, Any], label: str) -> Any:
     digest = hashlib.sha256(fp.encode()).hexdigest()
     stored = {**plan.stored, "fingerprint": digest, "env": env}  # [environment]: provenance
     folder = {**plan.folder, "env": env}
-    return replace(plan, scenarios=(base,), fingerprint=digest, stored=stored, folder=folder)
+    spec = plan.spec.model_copy(update={"name": env_study_name(plan, label)}) if shared else plan.spec
+    return replace(
+        plan, scenarios=(base,), fingerprint=digest, stored=stored, folder=folder, spec=spec
+    )
 
 
 def fit_map(
@@ -164,8 +175,15 @@ def run_environments(
     echo: Callable[[str], None] = print,
     client: Any = None,
     timeout: float | None = None,
+    storage: str | None = None,
 ) -> list[Path]:
-    """Tune per training environment, fit and write the map, judge it on held-out ones."""
+    """Tune per training environment, fit and write the map, judge it on held-out ones.
+
+    Each environment's search is a study of its own: by default in its folder's SQLite file
+    (``DIR/environments/LABEL/study.db``), or, with ``storage``, in that one RDB storage
+    (several machines may share it), named after the plan's study and the environment
+    (``NAME-train-00`` ...: :func:`env_study_name`).
+    """
     from distributed import Client
 
     from emoswarm.outdir import claim
@@ -202,6 +220,7 @@ def run_environments(
                 progress,
                 echo,
                 timeout,
+                storage,
             )
         except KeyboardInterrupt:
             interrupted = True
@@ -226,6 +245,7 @@ def _map_and_judge(
     progress: bool,
     echo: Callable[[str], None],
     timeout: float | None = None,
+    storage: str | None = None,
 ) -> list[Path]:
     """The searches per environment (each in ``DIR/environments/LABEL/``), the map, the
     held-out judgement and the report."""
@@ -239,11 +259,11 @@ def _map_and_judge(
         kind = "train" if i < family.train else "heldout"
         label = f"{kind}-{i:02d}"
         echo(f"environment {label}: {env}")
-        eplan = _env_plan(plan, env, label)
+        eplan = _env_plan(plan, env, label, shared=storage is not None)
         res = run_tune(
             eplan, out / "environments" / label, trials=trials, client=client,
             force=force, progress=progress, heldout=False, report=False, echo=echo,
-            timeout=timeout,
+            timeout=timeout, storage=storage,
         )  # fmt: skip
         _, best = candidates(res.study, eplan)[0]
         values = trial_values(eplan, best.params)

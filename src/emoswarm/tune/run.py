@@ -501,11 +501,12 @@ def kept_trials(plan: TunePlan, out: Path | str, storage: str | None = None) -> 
     out = Path(out)
     if plan.spec.environments is not None:
         done = sorted(p.parent.name for p in (out / "environments").glob("*/trials.parquet"))
-        started = sorted(p.parent.name for p in (out / "environments").glob("*/study.db"))
+        started = sorted(p.parent.name for p in (out / "environments").glob("*/tune.toml"))
+        where = out / "environments" if storage is None else storage
         return (
-            f"Kept the searches of {len(done)} environment(s) in {out / 'environments'}/ "
-            f"(and the trials of {len(started) - len(done)} begun); the threshold map and "
-            "its report were not written."
+            f"Kept the searches of {len(done)} environment(s) in {where} (and the trials of "
+            f"{max(0, len(started) - len(done))} begun); the threshold map and its report "
+            "were not written."
         )
     url = storage or default_storage(out)
     if storage is None and not (out / STUDY_DB).is_file():
