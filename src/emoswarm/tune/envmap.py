@@ -142,7 +142,9 @@ def _env_plan(plan: Any, env: dict[str, Any], label: str, shared: bool = False) 
     digest = hashlib.sha256(fp.encode()).hexdigest()
     stored = {**plan.stored, "fingerprint": digest, "env": env}  # [environment]: provenance
     folder = {**plan.folder, "env": env}
-    spec = plan.spec.model_copy(update={"name": env_study_name(plan, label)}) if shared else plan.spec
+    spec = (
+        plan.spec.model_copy(update={"name": env_study_name(plan, label)}) if shared else plan.spec
+    )
     return replace(
         plan, scenarios=(base,), fingerprint=digest, stored=stored, folder=folder, spec=spec
     )
