@@ -274,7 +274,7 @@ def make_body_params(config: Config, p: Params) -> tuple[Params, BodyParams]:
         offset_y=oy,
         grid_on=r > 0 or avoid > 0,
         reach=reach * (1.0 + 1e-9) + 1e-12,
-        cells=min(MAX_BODY_CELLS, 1 << max(6, (2 * p.robots - 1).bit_length())),
+        cells=min(MAX_BODY_CELLS, 1 << max(6, (8 * p.robots - 1).bit_length())),
         # Everything a searcher's avoidance (2 r + avoidance_range) or its sweep can meet: a
         # body within a contact plus the mover's step of it when it moves, which has itself
         # moved by at most one step since the start (a slide is shorter than its step).
