@@ -17,7 +17,7 @@ from emoswarm import engine
 from emoswarm.config import Config, ConfigError, load_scenario
 from emoswarm.engine import run_batch
 from emoswarm.engine.kernel import GRAZING, SHUT_DOWN
-from emoswarm.engine.rng import STREAM_HEADING, bits, heading, run_key, step_key
+from emoswarm.engine.rng import STREAM_HEADING, bits, heading, run_key, step_key, turn
 from emoswarm.heuristics import BUILTIN, STATES, Heuristic
 
 any_heuristic = st.builds(
@@ -147,6 +147,15 @@ def test_heading_is_the_sine_and_cosine_of_its_angle(h):
     want_c = math.cos(phi) * (-1 if h & 2 else 1)
     want_s = math.sin(phi) * (-1 if h & 4 else 1)
     assert abs(c - want_c) < 1e-15 and abs(s - want_s) < 1e-15
+
+
+@given(u=st.floats(-1.0, 1.0), halvings=st.integers(0, 2))
+def test_turn_is_the_cosine_and_sine_of_its_angle(u, halvings):
+    """rng.turn (the body model's correlated walk): libm's cosine and sine to within 2e-15,
+    on any angle of up to pi/4 * 2**halvings (the most make_body_params gives it)."""
+    a = u * min(math.pi, math.pi / 4 * 2**halvings)
+    c, s = turn(a, halvings)
+    assert abs(c - math.cos(a)) < 2e-15 and abs(s - math.sin(a)) < 2e-15
 
 
 def _tallies(res):
