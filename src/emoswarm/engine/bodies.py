@@ -104,9 +104,10 @@ NOISE_CUT = 4.0
 MAX_SCATTER_ATTEMPTS = 10_000
 #: Scattered bodies may cover at most this share of the scatter disc (rejection sampling).
 MAX_SCATTER_COVER = 0.35
-#: The body grid hashes its cells into a power of two of buckets, at least 8 per robot (at
-#: least 64: a query's 9 buckets then rarely hold robots of other cells), and never more than
-#: this.
+#: The body grid hashes its cells into a power of two of buckets, at least 4 per robot (at
+#: least 64: a query's three ranges then rarely hold robots of other cells; 8 per robot was
+#: as fast at 60 robots and 13 % slower at 1e5, its table cleared every step), and never more
+#: than this.
 MAX_BODY_CELLS = 1 << 22
 #: Rows of the body grid are hashed, columns are not: the cells (gx - 1 .. gx + 1, gy) are three
 #: consecutive buckets, so a query reads three ranges of the bucket lists, not nine.
@@ -274,7 +275,7 @@ def make_body_params(config: Config, p: Params) -> tuple[Params, BodyParams]:
         offset_y=oy,
         grid_on=r > 0 or avoid > 0,
         reach=reach * (1.0 + 1e-9) + 1e-12,
-        cells=min(MAX_BODY_CELLS, 1 << max(6, (8 * p.robots - 1).bit_length())),
+        cells=min(MAX_BODY_CELLS, 1 << max(6, (4 * p.robots - 1).bit_length())),
         # Everything a searcher's avoidance (2 r + avoidance_range) or its sweep can meet: a
         # body within a contact plus the mover's step of it when it moves, which has itself
         # moved by at most one step since the start (a slide is shorter than its step).
