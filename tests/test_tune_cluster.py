@@ -249,7 +249,10 @@ def postgres(tmp_path):
 
 def test_two_tune_processes_share_one_postgres_study(cluster, postgres, tmp_path):
     address, _ = cluster
-    path, plan = _plan(tmp_path, trials=12)
+    # Enough trials that the search outlasts the gap between the two clients' start-ups
+    # (imports, connecting): with 12 of some 20 ms each, one client once told them all before
+    # the other had asked any (a run here: 61 and 59 of 120).
+    path, plan = _plan(tmp_path, trials=120)
     procs = [
         _start(path, tmp_path / f"out{i}", address, tmp_path / f"c{i}.log", "--storage", postgres)
         for i in range(2)
@@ -262,7 +265,7 @@ def test_two_tune_processes_share_one_postgres_study(cluster, postgres, tmp_path
             _stop(proc)
     study = optuna.load_study(study_name=plan.study_name, storage=postgres)
     complete = [t for t in study.trials if t.state.name == "COMPLETE"]
-    assert len(complete) == 12  # every trial counted once: no more, no fewer
+    assert len(complete) == 120  # every trial counted once: no more, no fewer
     assert len({t.number for t in study.trials}) == len(study.trials)
     clients = {t.user_attrs["client"] for t in complete}
     assert len(clients) == 2, "both processes should have told trials"
