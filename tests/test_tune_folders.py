@@ -9,6 +9,7 @@ refused (exit 2), under other library versions it warns and keeps the record.
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import tomllib
 from pathlib import Path
@@ -196,8 +197,14 @@ def test_ctrl_c_of_a_real_tune_process_is_quiet(tmp_path, tune_file):
                 tmp_path, "tune")  # fmt: skip
 
     def one_complete() -> bool:
+        # Read-only, and only once the client has claimed the folder: connecting to a missing
+        # study.db creates it, and a folder holding a file before its marker is refused (the
+        # client then exited 2: this test once failed so).
+        if not (out / "tune.toml").is_file():
+            return False
         try:
-            with sqlite3.connect(out / "study.db", timeout=1) as db:
+            uri = f"file:{out / 'study.db'}?mode=ro"
+            with contextlib.closing(sqlite3.connect(uri, uri=True, timeout=1)) as db:
                 rows = db.execute("select count(*) from trials where state = 'COMPLETE'")
                 return rows.fetchone()[0] >= 1
         except sqlite3.Error:
