@@ -312,3 +312,20 @@ def test_a_body_study_with_sensitivity_passes_the_checks_before_it_runs(tmp_path
     study = Study(scenarios=("bodies-a", "bodies-b"), runs=2)
     check_outputs(study, tmp_path / "study", False, 2)  # raised ConfigError before the fix
     assert not (tmp_path / "study").exists()
+
+
+def test_a_recorded_run_is_the_run():
+    """record_run steps through before_move / after_move, simulate_run through the arrays:
+    the same run either way."""
+    from emoswarm.engine import record_buffers
+
+    config = load_scenario("bodies-b", {"steps": 300})
+    p, bp = bodies.make_body_params(config, make_params(config, BUILTIN["hl"]))
+    for run in range(2):
+        curve = np.zeros(p.steps)
+        got = bodies.record_run(
+            p, bp, 4, run, curve, record_buffers(p), np.zeros((p.steps + 1, p.robots))
+        )
+        want_curve = np.zeros((1, p.steps))
+        want = bodies.simulate_runs(p, bp, 4, np.array([run]), want_curve)[0]
+        assert np.array_equal(got, want) and np.array_equal(curve, want_curve[0])

@@ -1066,7 +1066,7 @@ def initial_extra(p: Params, bp: BodyParams, key: uint64) -> Extra:
 def _before_move(
     p, bp, key, t, x, y, behaviour, target_x, target_y, inviting, invite_reps, graze_start,
     graze_items, invite_start, invite_items, heard, head_x, head_y, move_x, move_y, arrive,
-    body_start, body_items, geo, close_items, close_at, close_n, near,
+    body_start, body_items, geo, close_items, close_at, close_n,
 ):  # fmt: skip
     if heard:
         kernel.bin_inviters(
@@ -1113,7 +1113,7 @@ def before_move(p: Params, bp: BodyParams, s: kernel.State, e: Extra, key: uint6
         p, bp, key, t, s.x, s.y, s.behaviour, s.target_x, s.target_y, s.inviting,
         s.invite_reps, s.graze_start, s.graze_items, s.invite_start, s.invite_items, heard,
         e.head_x, e.head_y, e.move_x, e.move_y, e.arrive, e.body_start, e.body_items, e.geo,
-        e.close_items, e.close_at, e.close_n, e.near,
+        e.close_items, e.close_at, e.close_n,
     )  # fmt: skip
     return heard
 
@@ -1183,7 +1183,6 @@ def simulate_run(p: Params, bp: BodyParams, seed: int, run: int, curve: np.ndarr
             p, bp, key, t, x, y, behaviour, target_x, target_y, inviting, invite_reps,
             graze_start, graze_items, invite_start, invite_items, heard, head_x, head_y,
             move_x, move_y, arrive, body_start, body_items, geo, close_items, close_at, close_n,
-            near,
         )  # fmt: skip
         resolve(
             bp, x, y, target_x, target_y, move_x, move_y, arrive, body_start, body_items, geo,
@@ -1220,33 +1219,16 @@ def record_run(
     rec[8][0] = s.prey_x
     rec[9][0] = s.prey_y
     heading_angles(e, rec_heading[0])
-    x, y, behaviour, patch, tally = s.x, s.y, s.behaviour, s.patch, s.tally
-    target_x, target_y, inviting, invite_reps = s.target_x, s.target_y, s.inviting, s.invite_reps
-    graze_start, graze_items, invite_start = s.graze_start, s.graze_items, s.invite_start
-    invite_items, prey_x, prey_y, prey_left = s.invite_items, s.prey_x, s.prey_y, s.prey_left
-    patch_cell_start, patch_cell_items = s.patch_cell_start, s.patch_cell_items
-    load, grazed, demand, hunger, loneliness = s.load, s.grazed, s.demand, s.hunger, s.loneliness
-    near_start, near_items = s.near_start, s.near_items
-    head_x, head_y, move_x, move_y, arrive = e.head_x, e.head_y, e.move_x, e.move_y, e.arrive
-    body_start, body_items, geo, near = e.body_start, e.body_items, e.geo, e.near
-    close_items, close_at, close_n = e.close_items, e.close_at, e.close_n
+    # The stages through the State (as chipmunk does): one description of the step, in
+    # _before_move and _after_move; their references to the arrays cost a recorded run only.
+    tally = s.tally
     for t in range(p.steps):
-        heard = tally[T_INVITERS] > 0
-        _before_move(
-            p, bp, key, t, x, y, behaviour, target_x, target_y, inviting, invite_reps,
-            graze_start, graze_items, invite_start, invite_items, heard, head_x, head_y,
-            move_x, move_y, arrive, body_start, body_items, geo, close_items, close_at, close_n,
-            near,
-        )  # fmt: skip
+        before_move(p, bp, s, e, key, t)
         resolve(
-            bp, x, y, target_x, target_y, move_x, move_y, arrive, body_start, body_items, geo,
-            close_items, close_at, close_n, near,
+            bp, s.x, s.y, s.target_x, s.target_y, e.move_x, e.move_y, e.arrive, e.body_start,
+            e.body_items, e.geo, e.close_items, e.close_at, e.close_n, e.near,
         )  # fmt: skip
-        _after_move(
-            p, bp, key, t, x, y, behaviour, patch, target_x, target_y, prey_x, prey_y,
-            prey_left, patch_cell_start, patch_cell_items, load, grazed, demand, tally,
-            graze_start, graze_items, hunger, loneliness, inviting, near_start, near_items,
-        )  # fmt: skip
+        after_move(p, bp, s, key, t)
         curve[t] = tally[T_REMOVED]
         if steps_to_half < 0 and tally[T_REMOVED] >= half:
             steps_to_half = t + 1.0
