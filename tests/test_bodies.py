@@ -329,3 +329,37 @@ def test_a_recorded_run_is_the_run():
         want_curve = np.zeros((1, p.steps))
         want = bodies.simulate_runs(p, bp, 4, np.array([run]), want_curve)[0]
         assert np.array_equal(got, want) and np.array_equal(curve, want_curve[0])
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    n=st.integers(1, 40),
+    cells=st.sampled_from([4, 64, 1024]),
+    seed=st.integers(0, 2**32 - 1),
+    spread=st.sampled_from([0.5, 5.0, 500.0]),
+)
+def test_the_body_grid_lists_every_robot_once_in_its_bucket(n, cells, seed, spread):
+    """bin_bodies' linked lists, binned twice (the second time empties only the buckets the
+    first used): each bucket lists exactly the robots whose cell hashes to it, each once."""
+    config = load_scenario("bodies-a", {"steps": 5})
+    _, bp = bodies.make_body_params(config, make_params(config, BUILTIN["hl"]))
+    bp = bp._replace(cells=cells)
+    rng = np.random.default_rng(seed)
+    head = np.zeros(cells, np.int32)  # not yet emptied: geo[2] == 0 says so
+    items = np.zeros(2 * n, np.int32)
+    geo = np.zeros(6)
+    for _ in range(2):
+        x = rng.normal(0.0, spread, n)
+        y = rng.normal(0.0, spread, n)
+        bodies.bin_bodies(bp, x, y, head, items, geo)
+        inv, mask = geo[0], int(geo[1])
+        want = [
+            (int(np.floor(x[i] * inv)) + int(np.floor(y[i] * inv)) * bodies.ROW_HASH) & mask
+            for i in range(n)
+        ]
+        for b in range(cells):
+            listed, j = [], head[b]
+            while j >= 0 and len(listed) <= n:
+                listed.append(int(j))
+                j = items[j]
+            assert sorted(listed) == [i for i in range(n) if want[i] == b]

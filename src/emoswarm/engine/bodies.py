@@ -104,13 +104,16 @@ NOISE_CUT = 4.0
 MAX_SCATTER_ATTEMPTS = 10_000
 #: Scattered bodies may cover at most this share of the scatter disc (rejection sampling).
 MAX_SCATTER_COVER = 0.35
-#: The body grid hashes its cells into a power of two of buckets, at least 4 per robot (at
-#: least 64: a query's three ranges then rarely hold robots of other cells; 8 per robot was
-#: as fast at 60 robots and 13 % slower at 1e5, its table cleared every step), and never more
-#: than this.
+#: The body grid hashes its cells into a power of two of buckets, this many per robot (at
+#: least 64 buckets): a query's nine cells then rarely share a bucket with another robot's
+#: cell, so most queries of a sparse swarm find only the robot itself. bin_bodies empties only
+#: the buckets it used, so the table's size costs memory, not time (at 60 robots, bodies-a:
+#: 4 per robot 57 ns per robot-step, 16: 44, 64: 41, 256: 40).
+BUCKETS_PER_ROBOT = 64
+#: ... and never more than this many buckets (16 MB of int32).
 MAX_BODY_CELLS = 1 << 22
 #: Rows of the body grid are hashed, columns are not: the cells (gx - 1 .. gx + 1, gy) are three
-#: consecutive buckets, so a query reads three ranges of the bucket lists, not nine.
+#: consecutive buckets (modulo the table), never one another's.
 ROW_HASH = 0x9E3779B1
 #: The bodies near each searching robot are listed once per step (steer), for at most this many
 #: per robot on average; a robot whose list does not fit is served from the grid instead.
@@ -275,7 +278,7 @@ def make_body_params(config: Config, p: Params) -> tuple[Params, BodyParams]:
         offset_y=oy,
         grid_on=r > 0 or avoid > 0,
         reach=reach * (1.0 + 1e-9) + 1e-12,
-        cells=min(MAX_BODY_CELLS, 1 << max(6, (4 * p.robots - 1).bit_length())),
+        cells=min(MAX_BODY_CELLS, 1 << max(6, (BUCKETS_PER_ROBOT * p.robots - 1).bit_length())),
         # Everything a searcher's avoidance (2 r + avoidance_range) or its sweep can meet: a
         # body within a contact plus the mover's step of it when it moves, which has itself
         # moved by at most one step since the start (a slide is shorter than its step).
@@ -356,7 +359,7 @@ def _bucket(gx: int, gy: int, mask: int) -> int:
     """The hash table's bucket of grid cell (gx, gy): cells of any sign, no bounding box.
 
     Only the row is hashed: the cells gx, gx + 1, gx + 2 of one row are consecutive buckets
-    (modulo the table, whose first buckets bin_bodies repeats after its end).
+    (modulo the table), so that a query's three cells of a row are in one or two cache lines.
     """
     return (gx + gy * ROW_HASH) & mask
 
@@ -366,40 +369,36 @@ def bin_bodies(
     bp: BodyParams,
     x: np.ndarray,
     y: np.ndarray,
-    start: np.ndarray,
+    head: np.ndarray,
     items: np.ndarray,
     geo: np.ndarray,
 ) -> None:
     """Every robot into a hashed grid: cells bp.reach wide, hashed into bp.cells buckets.
 
-    Robots may leave the field, so the grid is unbounded; a bucket may hold the robots of
-    several cells (a query then meets a few far ones and the geometry drops them), and the
-    cost of a step is O(robots) whatever their spread. geo gets (1 / cell edge, mask). The
-    lists of buckets 0 and 1 are repeated after the table's end (start[cells + 1], start[cells
-    + 2], items[n:]), so that three consecutive buckets from any bucket are one range.
+    Robots may leave the field (most of a correlated walk's do), so the grid is unbounded; a
+    bucket may hold the robots of several cells (a query then meets a few far ones and the
+    geometry drops them). Each bucket is a linked list: head[b] is a robot of bucket b (-1:
+    none), items[i] the next robot of robot i's bucket (-1: the last), and items[n + i] robot
+    i's bucket, so that the next binning empties only the buckets this one used: a step costs
+    O(robots), however large the table (many buckets, few robots of other cells per query).
+    geo gets (1 / cell edge, bucket mask, 1 once the table is emptied).
     """
     n = x.shape[0]
     inv = 1.0 / bp.reach
     mask = bp.cells - 1
+    if geo[2] == 0.0:  # the run's first binning: every bucket emptied once
+        head[: bp.cells] = -1
+        geo[2] = 1.0
+    else:
+        for i in range(n):
+            head[items[n + i]] = -1
     geo[0] = inv
     geo[1] = mask
-    start[: bp.cells + 3] = 0
     for i in range(n):
         c = _bucket(int(np.floor(x[i] * inv)), int(np.floor(y[i] * inv)), mask)
-        start[c + 1] += 1
-    for c in range(bp.cells):
-        start[c + 1] += start[c]
-    for i in range(n):
-        c = _bucket(int(np.floor(x[i] * inv)), int(np.floor(y[i] * inv)), mask)
-        items[start[c]] = i
-        start[c] += 1
-    for c in range(bp.cells, 0, -1):
-        start[c] = start[c - 1]
-    start[0] = 0
-    for q in range(start[2]):
-        items[n + q] = items[q]
-    start[bp.cells + 1] = n + start[1]
-    start[bp.cells + 2] = n + start[2]
+        items[n + i] = c
+        items[i] = head[c]
+        head[c] = i
 
 
 @njit(inline="always", cache=True)
@@ -408,7 +407,7 @@ def _gather(
     x: np.ndarray,
     y: np.ndarray,
     i: int,
-    start: np.ndarray,
+    head: np.ndarray,
     items: np.ndarray,
     inv: float,
     mask: int,
@@ -417,30 +416,31 @@ def _gather(
     cap: int,
 ) -> int:
     """The bodies j != i within sqrt(r2) of robot i, from the 3 x 3 cells around the cell it
-    was binned in (cells 1 / inv wide, bucket mask), into out[at:]: their count, or -1 if
-    they do not fit below cap. (Per-robot helpers take numbers, not Params or BodyParams: an
-    inlined call handed a tuple that holds arrays takes and drops a reference to each.)
+    was binned in (cells 1 / inv wide, bucket mask; bin_bodies' lists), into out[at:]: their
+    count, or -1 if they do not fit below cap. (Per-robot helpers take numbers, not Params or
+    BodyParams: an inlined call handed a tuple that holds arrays takes and drops a reference
+    to each.)
 
-    A body may be listed twice (two cells in one bucket); no stage's result depends on it.
+    A body may be listed twice (two of the nine cells in one bucket); no stage's result
+    depends on it, nor on the order of the list.
     """
     cx = int(np.floor(x[i] * inv))
     cy = int(np.floor(y[i] * inv))
     k = at
     xi = x[i]
     yi = y[i]
-    b0 = _bucket(cx - 1, cy - 1, mask)
-    b1 = _bucket(cx - 1, cy, mask)
-    b2 = _bucket(cx - 1, cy + 1, mask)
-    if start[b0 + 3] - start[b0] + start[b1 + 3] - start[b1] + start[b2 + 3] - start[b2] > 1:
-        # (else robot i alone in its 9 cells: the common case of a sparse swarm, no loop)
-        last = out.shape[0] - 1  # a spare slot: every candidate is written, the kept advance
-        for b in (b0, b1, b2):
-            for q in range(start[b], start[b + 3]):
-                j = items[q]
+    last = out.shape[0] - 1  # a spare slot: every candidate is written, the kept advance
+    for row in range(3):
+        b = _bucket(cx - 1, cy - 1 + row, mask)
+        for col in range(3):
+            # mostly empty buckets in a large table: loops the branch predictor gets right
+            j = head[(b + col) & mask]
+            while j >= 0:
                 dx = x[j] - xi
                 dy = y[j] - yi
                 out[k if k < cap else last] = j
                 k += (dx * dx + dy * dy <= r2) & (j != i)
+                j = items[j]
     # One return, after the loops: an early one in an inlined loop keeps Numba from pruning
     # the references it takes on the arrays (an NRT incref and decref per call).
     return k - at if k <= cap else -1
@@ -1009,10 +1009,10 @@ class Extra(NamedTuple):
     move_x: np.ndarray  # float64[robots], scratch: this step's planned displacement
     move_y: np.ndarray
     arrive: np.ndarray  # bool[robots], scratch: the displacement ends on the target
-    body_start: np.ndarray  # int32[cells + 3], scratch: robots by bucket (bin_bodies)
-    body_items: np.ndarray  # int32[2 robots]
+    body_start: np.ndarray  # int32[cells]: each bucket's first robot, -1 if none (bin_bodies)
+    body_items: np.ndarray  # int32[2 robots]: each robot's next in its bucket, and its bucket
     near: np.ndarray  # int32[9 robots + 9], scratch: the bodies a mover's slide can meet
-    geo: np.ndarray  # float64[6], scratch: the body grid's 1 / cell edge and bucket mask
+    geo: np.ndarray  # float64[6]: the body grid's 1 / cell edge, bucket mask, 1 once emptied
     close_items: np.ndarray  # int32[robots * min(robots, 16) + 64 + 9 robots + 9], scratch
     close_at: np.ndarray  # int32[robots]: each searcher (steer), -1 where the lists are full
     close_n: np.ndarray  # int32[robots]
@@ -1045,7 +1045,7 @@ def initial_extra(p: Params, bp: BodyParams, key: uint64) -> Extra:
         np.zeros(n),
         np.zeros(n),
         np.zeros(n, np.bool_),
-        np.zeros(bp.cells + 3 if bp.grid_on else 1, np.int32),
+        np.full(bp.cells if bp.grid_on else 1, -1, np.int32),
         np.zeros(2 * n, np.int32),
         np.zeros(9 * n + 9, np.int32),
         np.zeros(6),
@@ -1105,6 +1105,45 @@ def _after_move(
     kernel.tally_invites(p, inviting, tally, graze_start, graze_items)
 
 
+@njit(cache=True, _nrt=False)
+def _steps(
+    p, bp, key, half, curve, x, y, behaviour, patch, target_x, target_y, prey_x, prey_y,
+    prey_left, patch_cell_start, patch_cell_items, load, grazed, demand, tally, graze_start,
+    graze_items, hunger, loneliness, inviting, near_start, near_items, invite_start,
+    invite_items, invite_reps, head_x, head_y, move_x, move_y, arrive, body_start,
+    body_items, near, geo, close_items, close_at, close_n,
+):  # fmt: skip
+    """simulate_run's steps: every stage of each, the curve, and the step that removed half.
+
+    Compiled without Numba's reference counting (NRT): it takes arrays and allocates none, so
+    nothing it holds can be freed while it runs. With it, each step took and dropped a
+    reference to every array it hands the stages (the pruning pass cannot pair them across
+    the stages' calls and branches): about 5 ns per robot-step at 60 robots, a third of a
+    radius-0 step. The stages' results are the same either way.
+    """
+    steps_to_half = -1.0
+    for t in range(p.steps):
+        heard = tally[T_INVITERS] > 0
+        _before_move(
+            p, bp, key, t, x, y, behaviour, target_x, target_y, inviting, invite_reps,
+            graze_start, graze_items, invite_start, invite_items, heard, head_x, head_y,
+            move_x, move_y, arrive, body_start, body_items, geo, close_items, close_at, close_n,
+        )  # fmt: skip
+        resolve(
+            bp, x, y, target_x, target_y, move_x, move_y, arrive, body_start, body_items, geo,
+            close_items, close_at, close_n, near,
+        )  # fmt: skip
+        _after_move(
+            p, bp, key, t, x, y, behaviour, patch, target_x, target_y, prey_x, prey_y,
+            prey_left, patch_cell_start, patch_cell_items, load, grazed, demand, tally,
+            graze_start, graze_items, hunger, loneliness, inviting, near_start, near_items,
+        )  # fmt: skip
+        curve[t] = tally[T_REMOVED]
+        if steps_to_half < 0 and tally[T_REMOVED] >= half:
+            steps_to_half = t + 1.0
+    return steps_to_half
+
+
 @njit(cache=True)
 def before_move(p: Params, bp: BodyParams, s: kernel.State, e: Extra, key: uint64, t: int) -> bool:
     """Bin the inviters and the bodies, listen, and steer every searching robot (stage 1)."""
@@ -1157,10 +1196,10 @@ def tallies(s: kernel.State, steps_to_half: float) -> np.ndarray:
 def simulate_run(p: Params, bp: BodyParams, seed: int, run: int, curve: np.ndarray) -> np.ndarray:
     """One run of the body model (kernel.simulate_run with stages 1 and 2 replaced).
 
-    The State and Extra are taken apart once and neither tuple is used in the loop (the
-    recording of record_run is a function of its own, so that this loop carries none of it).
-    The stages themselves are called, not inlined: inlined into this loop they took 10 % more
-    time (measured), their references to the arrays no longer pruned.
+    The State and Extra are taken apart once and their arrays handed to _steps, the loop,
+    compiled without reference counting (the recording of record_run is a function of its
+    own, so that this loop carries none of it). The body stages are called from it, not
+    inlined (inlined, the same speed, and a larger function to compile).
     """
     key = run_key(seed, run)
     s = initial_state(p, bp, key)
@@ -1177,25 +1216,13 @@ def simulate_run(p: Params, bp: BodyParams, seed: int, run: int, curve: np.ndarr
         head_x, head_y, move_x, move_y, arrive, body_start, body_items, near, geo, close_items,
         close_at, close_n,
     ) = e  # fmt: skip
-    for t in range(p.steps):
-        heard = tally[T_INVITERS] > 0
-        _before_move(
-            p, bp, key, t, x, y, behaviour, target_x, target_y, inviting, invite_reps,
-            graze_start, graze_items, invite_start, invite_items, heard, head_x, head_y,
-            move_x, move_y, arrive, body_start, body_items, geo, close_items, close_at, close_n,
-        )  # fmt: skip
-        resolve(
-            bp, x, y, target_x, target_y, move_x, move_y, arrive, body_start, body_items, geo,
-            close_items, close_at, close_n, near,
-        )  # fmt: skip
-        _after_move(
-            p, bp, key, t, x, y, behaviour, patch, target_x, target_y, prey_x, prey_y,
-            prey_left, patch_cell_start, patch_cell_items, load, grazed, demand, tally,
-            graze_start, graze_items, hunger, loneliness, inviting, near_start, near_items,
-        )  # fmt: skip
-        curve[t] = tally[T_REMOVED]
-        if steps_to_half < 0 and tally[T_REMOVED] >= half:
-            steps_to_half = t + 1.0
+    steps_to_half = _steps(
+        p, bp, key, half, curve, x, y, behaviour, patch, target_x, target_y, prey_x, prey_y,
+        prey_left, patch_cell_start, patch_cell_items, load, grazed, demand, tally,
+        graze_start, graze_items, hunger, loneliness, inviting, near_start, near_items,
+        invite_start, invite_items, invite_reps, head_x, head_y, move_x, move_y, arrive,
+        body_start, body_items, near, geo, close_items, close_at, close_n,
+    )  # fmt: skip
     return _tallies(tally, steps_to_half)
 
 
