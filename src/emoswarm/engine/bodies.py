@@ -107,18 +107,27 @@ MAX_SCATTER_COVER = 0.35
 #: The body grid hashes its cells into a power of two of buckets, this many per robot (at
 #: least 64 buckets): a query's nine cells then rarely share a bucket with another robot's
 #: cell, so most queries of a sparse swarm find only the robot itself. bin_bodies empties only
-#: the buckets it used, so the table's size costs memory, not time (at 60 robots, bodies-a:
-#: 4 per robot 57 ns per robot-step, 16: 44, 64: 41, 256: 40).
+#: the buckets it used, so the table's size costs memory, not time (at 60 robots, bodies-a,
+#: with reference counting still in the step loop: 4 per robot 57 ns per robot-step, 16: 44,
+#: 64: 41, 256: 40).
 BUCKETS_PER_ROBOT = 64
 #: ... and never more than this many buckets (16 MB of int32).
 MAX_BODY_CELLS = 1 << 22
 #: Rows of the body grid are hashed, columns are not: the cells (gx - 1 .. gx + 1, gy) are three
-#: consecutive buckets (modulo the table), never one another's.
+#: consecutive buckets (modulo the table), so the three never share one.
 ROW_HASH = 0x9E3779B1
 #: The bodies near each searching robot are listed once per step (steer), for at most this many
 #: per robot on average; a robot whose list does not fit is served from the grid instead.
 CLOSE_PER_ROBOT = 16
 _TO_UNIT = 1.0 / 9007199254740992.0
+
+
+def _no_refcount() -> dict:
+    """njit options for a function that allocates nothing: no reference counting (Numba's
+    ``_nrt=False``, an option with a leading underscore), or none where a Numba lacks it."""
+    from numba.core.cpu import CPUTargetOptions
+
+    return {"_nrt": False} if hasattr(CPUTargetOptions, "_nrt") else {}
 
 
 class BodyParams(NamedTuple):
@@ -1105,7 +1114,7 @@ def _after_move(
     kernel.tally_invites(p, inviting, tally, graze_start, graze_items)
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, **_no_refcount())
 def _steps(
     p, bp, key, half, curve, x, y, behaviour, patch, target_x, target_y, prey_x, prey_y,
     prey_left, patch_cell_start, patch_cell_items, load, grazed, demand, tally, graze_start,
@@ -1118,8 +1127,8 @@ def _steps(
     Compiled without Numba's reference counting (NRT): it takes arrays and allocates none, so
     nothing it holds can be freed while it runs. With it, each step took and dropped a
     reference to every array it hands the stages (the pruning pass cannot pair them across
-    the stages' calls and branches): about 5 ns per robot-step at 60 robots, a third of a
-    radius-0 step. The stages' results are the same either way.
+    the stages' calls and branches): about 4 ns per robot-step at 60 robots, a fifth of a
+    radius-0 step (18.2 -> 14.3 ns). The stages' results are the same either way.
     """
     steps_to_half = -1.0
     for t in range(p.steps):
