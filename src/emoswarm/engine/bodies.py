@@ -1054,7 +1054,7 @@ def initial_extra(p: Params, bp: BodyParams, key: uint64) -> Extra:
         np.zeros(n),
         np.zeros(n),
         np.zeros(n, np.bool_),
-        np.full(bp.cells if bp.grid_on else 1, -1, np.int32),
+        np.zeros(bp.cells if bp.grid_on else 1, np.int32),  # emptied by the first binning
         np.zeros(2 * n, np.int32),
         np.zeros(9 * n + 9, np.int32),
         np.zeros(6),
