@@ -345,7 +345,7 @@ def test_the_body_grid_lists_every_robot_once_in_its_bucket(n, cells, seed, spre
     _, bp = bodies.make_body_params(config, make_params(config, BUILTIN["hl"]))
     bp = bp._replace(cells=cells)
     rng = np.random.default_rng(seed)
-    head = np.zeros(cells, np.int32)  # not yet emptied: geo[2] == 0 says so
+    head = np.zeros(cells + 2, np.int32)  # not yet emptied: geo[2] == 0 says so
     items = np.zeros(2 * n, np.int32)
     geo = np.zeros(6)
     for _ in range(2):

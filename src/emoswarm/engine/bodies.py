@@ -396,7 +396,7 @@ def bin_bodies(
     inv = 1.0 / bp.reach
     mask = bp.cells - 1
     if geo[2] == 0.0:  # the run's first binning: every bucket emptied once
-        head[: bp.cells] = -1
+        head[: bp.cells + 2] = -1
         geo[2] = 1.0
     else:
         for i in range(n):
@@ -408,6 +408,10 @@ def bin_bodies(
         items[n + i] = c
         items[i] = head[c]
         head[c] = i
+    # Buckets 0 and 1 again after the table's end: a row's three buckets b .. b + 2 are then
+    # consecutive entries of head for every b, with no wrap to test.
+    head[bp.cells] = head[0]
+    head[bp.cells + 1] = head[1]
 
 
 @njit(inline="always", cache=True)
@@ -433,23 +437,37 @@ def _gather(
     A body may be listed twice (two of the nine cells in one bucket); no stage's result
     depends on it, nor on the order of the list.
     """
-    cx = int(np.floor(x[i] * inv))
-    cy = int(np.floor(y[i] * inv))
-    k = at
     xi = x[i]
     yi = y[i]
-    last = out.shape[0] - 1  # a spare slot: every candidate is written, the kept advance
-    for row in range(3):
-        b = _bucket(cx - 1, cy - 1 + row, mask)
-        for col in range(3):
-            # mostly empty buckets in a large table: loops the branch predictor gets right
-            j = head[(b + col) & mask]
-            while j >= 0:
-                dx = x[j] - xi
-                dy = y[j] - yi
-                out[k if k < cap else last] = j
-                k += (dx * dx + dy * dy <= r2) & (j != i)
-                j = items[j]
+    cx = int(np.floor(xi * inv))
+    cy = int(np.floor(yi * inv))
+    # The first bucket of each of the three rows, as unsigned indices (no negative-index
+    # wrap for Numba to test): bucket b0 + c is (cx - 1 + c, cy - 1), c = 0, 1, 2.
+    b0 = uint64(_bucket(cx - 1, cy - 1, mask))
+    b1 = uint64(_bucket(cx - 1, cy, mask))
+    b2 = uint64(_bucket(cx - 1, cy + 1, mask))
+    k = at
+    # Alone: the eight other buckets empty (-1, so their AND is negative; a robot's index
+    # would clear the sign) and robot i the only one of its own. Most queries of a sparse
+    # swarm end here, with nine loads and no loop.
+    one = uint64(1)
+    two = uint64(2)
+    others = (
+        head[b0] & head[b0 + one] & head[b0 + two] & head[b1] & head[b1 + two] & head[b2]
+        & head[b2 + one] & head[b2 + two] & items[i]
+    )  # fmt: skip
+    if others >= 0 or head[b1 + one] != i:
+        last = out.shape[0] - 1  # a spare slot: every candidate is written, the kept advance
+        for row in range(3):
+            b = b0 if row == 0 else b1 if row == 1 else b2
+            for col in range(3):
+                j = head[b + uint64(col)]
+                while j >= 0:
+                    dx = x[j] - xi
+                    dy = y[j] - yi
+                    out[k if k < cap else last] = j
+                    k += (dx * dx + dy * dy <= r2) & (j != i)
+                    j = items[j]
     # One return, after the loops: an early one in an inlined loop keeps Numba from pruning
     # the references it takes on the arrays (an NRT incref and decref per call).
     return k - at if k <= cap else -1
@@ -1054,7 +1072,7 @@ def initial_extra(p: Params, bp: BodyParams, key: uint64) -> Extra:
         np.zeros(n),
         np.zeros(n),
         np.zeros(n, np.bool_),
-        np.zeros(bp.cells if bp.grid_on else 1, np.int32),  # emptied by the first binning
+        np.zeros(bp.cells + 2 if bp.grid_on else 1, np.int32),  # emptied by the first binning
         np.zeros(2 * n, np.int32),
         np.zeros(9 * n + 9, np.int32),
         np.zeros(6),
