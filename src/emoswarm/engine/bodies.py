@@ -645,6 +645,24 @@ def listen(
             behaviour[i] = RANDOM_SEARCH
 
 
+@njit(inline="always", cache=True)
+def _turns(hk: uint64, max_turn: float, halvings: int, c: np.ndarray, s: np.ndarray) -> None:
+    """Every robot's random turn of this step, (cos, sin) into c and s: a loop of its own, one
+    per number of halvings, so that LLVM runs it on four robots at a time."""
+    if halvings == 0:
+        for i in range(c.shape[0]):
+            a = max_turn * (2.0 * draw(hk, i, STREAM_TURN) - 1.0)
+            c[i], s[i] = turn(a, 0)
+    elif halvings == 1:
+        for i in range(c.shape[0]):
+            a = max_turn * (2.0 * draw(hk, i, STREAM_TURN) - 1.0)
+            c[i], s[i] = turn(a, 1)
+    else:
+        for i in range(c.shape[0]):
+            a = max_turn * (2.0 * draw(hk, i, STREAM_TURN) - 1.0)
+            c[i], s[i] = turn(a, 2)
+
+
 @njit(cache=True, error_model="numpy")
 def steer(
     p: Params,
@@ -692,8 +710,12 @@ def steer(
     inv = geo[0]
     mask = int(geo[1])
     sense = 2.0 * bp.radius + bp.avoidance_range
+    if not bp.turn_free:
+        _turns(hk, bp.max_turn, bp.turn_halvings, move_x, move_y)
     for i in range(n):
         b = behaviour[i]
+        tc = move_x[i]
+        ts = move_y[i]
         move_x[i] = 0.0
         move_y[i] = 0.0
         arrive[i] = False
@@ -735,8 +757,8 @@ def steer(
                 c = bp.avoid_cos
                 s = side * bp.avoid_sin
             else:
-                a = bp.max_turn * (2.0 * draw(hk, i, STREAM_TURN) - 1.0)
-                c, s = turn(a, bp.turn_halvings)
+                c = tc
+                s = ts
             ux = c * hx - s * hy
             uy = s * hx + c * hy
             head_x[i] = ux
