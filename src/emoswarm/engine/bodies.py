@@ -422,15 +422,15 @@ def _gather(
     i: int,
     head: np.ndarray,
     items: np.ndarray,
-    inv: float,
     mask: int,
     out: np.ndarray,
     at: int,
     cap: int,
 ) -> int:
     """The bodies j != i within sqrt(r2) of robot i, from the 3 x 3 cells around the cell it
-    was binned in (cells 1 / inv wide, bucket mask; bin_bodies' lists), into out[at:]: their
-    count, or -1 if they do not fit below cap. (Per-robot helpers take numbers, not Params or
+    was binned in (bucket mask; bin_bodies' lists, whose cells are at least sqrt(r2) wide),
+    into out[at:]: their count, or -1 if they do not fit below cap. Robot i must be where it
+    was binned; the others may have moved. (Per-robot helpers take numbers, not Params or
     BodyParams: an inlined call handed a tuple that holds arrays takes and drops a reference
     to each.)
 
@@ -439,13 +439,14 @@ def _gather(
     """
     xi = x[i]
     yi = y[i]
-    cx = int(np.floor(xi * inv))
-    cy = int(np.floor(yi * inv))
     # The first bucket of each of the three rows, as unsigned indices (no negative-index
-    # wrap for Numba to test): bucket b0 + c is (cx - 1 + c, cy - 1), c = 0, 1, 2.
-    b0 = uint64(_bucket(cx - 1, cy - 1, mask))
-    b1 = uint64(_bucket(cx - 1, cy, mask))
-    b2 = uint64(_bucket(cx - 1, cy + 1, mask))
+    # wrap for Numba to test): with (cx, cy) the cell robot i was binned in, bucket b0 + c is
+    # (cx - 1 + c, cy - 1), c = 0, 1, 2, and so on. From the bucket bin_bodies kept for it
+    # (items[n + i] = _bucket(cx, cy)), not from its position: no floor, no product.
+    own = items[x.shape[0] + i]
+    b0 = uint64((own - 1 - ROW_HASH) & mask)
+    b1 = uint64((own - 1) & mask)
+    b2 = uint64((own - 1 + ROW_HASH) & mask)
     k = at
     # Alone: the eight other buckets empty (-1, so their AND is negative; a robot's index
     # would clear the sign) and robot i the only one of its own. Most queries of a sparse
@@ -583,8 +584,8 @@ def _avoid_side(
     side = 0.0
     for q in range(lo, hi):
         j = items[q]
-        ex = x[j] - x[i]
-        ey = y[j] - y[i]
+        ex = x[uint64(j)] - x[i]
+        ey = y[uint64(j)] - y[i]
         d2 = ex * ex + ey * ey
         ahead = ex * hx + ey * hy > 0.0
         if ahead and (d2 < best_d2 or (d2 == best_d2 and j < best)):
@@ -707,7 +708,6 @@ def steer(
     cap = close_items.shape[0] - (9 * n + 10)  # the rest: one robot's list where they are full
     at = 0
     close2 = bp.close2
-    inv = geo[0]
     mask = int(geo[1])
     sense = 2.0 * bp.radius + bp.avoidance_range
     if not bp.turn_free:
@@ -726,7 +726,7 @@ def steer(
         lo = 0
         hi = 0
         if bp.grid_on:
-            m = _gather(close2, x, y, i, body_start, body_items, inv, mask, close_items, at, cap)
+            m = _gather(close2, x, y, i, body_start, body_items, mask, close_items, at, cap)
             if m >= 0:
                 close_at[i] = at
                 close_n[i] = m
@@ -738,7 +738,7 @@ def steer(
                 if avoid:
                     lo = cap
                     hi = cap + _gather(
-                        close2, x, y, i, body_start, body_items, inv, mask, close_items, cap,
+                        close2, x, y, i, body_start, body_items, mask, close_items, cap,
                         close_items.shape[0] - 1,
                     )  # fmt: skip
         hx = head_x[i]
@@ -833,8 +833,8 @@ def _sweep(
     k = 0
     for q in range(lo, hi):
         j = items[q]
-        ex = px - x[j]
-        ey = py - y[j]
+        ex = px - x[uint64(j)]
+        ey = py - y[uint64(j)]
         e2 = ex * ex + ey * ey
         if e2 > keep2:
             continue  # out of reach of this step and any slide after it
@@ -884,8 +884,8 @@ def _slide(
         j = near[q]
         if j == skip:
             continue
-        ex = px - x[j]
-        ey = py - y[j]
+        ex = px - x[uint64(j)]
+        ey = py - y[uint64(j)]
         bb = vx * ex + vy * ey
         if bb >= 0.0:
             continue
@@ -931,7 +931,6 @@ def resolve(
     cap = close_items.shape[0] - scratch - 1
     close2 = bp.close2
     contact = bp.contact
-    inv = geo[0]
     mask = int(geo[1])
     for i in range(x.shape[0]):
         vx = move_x[i]
@@ -950,7 +949,7 @@ def resolve(
             else:  # steer's lists were full: ask the grid, into the scratch after them
                 lo = cap
                 hi = cap + _gather(
-                    close2, x, y, i, start, items, inv, mask, close_items, cap, lo + scratch
+                    close2, x, y, i, start, items, mask, close_items, cap, lo + scratch
                 )
             if hi > lo:
                 t, j, k = _sweep(contact, x, y, px, py, vx, vy, close_items, lo, hi, near)
