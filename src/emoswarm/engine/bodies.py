@@ -597,7 +597,45 @@ def _avoid_side(
     return -1.0 if side > 0.0 else 1.0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True)
+def _listen_one(
+    commit: bool,
+    nc: int,
+    rng: float,
+    size: float,
+    loss: float,
+    sd: float,
+    hk: uint64,
+    x: np.ndarray,
+    y: np.ndarray,
+    behaviour: np.ndarray,
+    target_x: np.ndarray,
+    target_y: np.ndarray,
+    invite_start: np.ndarray,
+    invite_items: np.ndarray,
+    i: int,
+    b: int,
+) -> None:
+    """Searching robot i (behaviour b) hears the nearest inviter it can and heads for it."""
+    j, ex, ey = _hear(nc, rng, size, loss, sd, hk, x, y, invite_start, invite_items, i)
+    if j >= 0:
+        if b == DIRECTED_SEARCH and commit:
+            dx = target_x[i] - x[i]
+            dy = target_y[i] - y[i]
+            ex_ = ex - x[i]
+            ey_ = ey - y[i]
+            if ex_ * ex_ + ey_ * ey_ < dx * dx + dy * dy:
+                target_x[i] = ex
+                target_y[i] = ey
+        else:
+            target_x[i] = ex
+            target_y[i] = ey
+        behaviour[i] = DIRECTED_SEARCH
+    elif b == DIRECTED_SEARCH and not commit:
+        behaviour[i] = RANDOM_SEARCH
+
+
+@njit(cache=True, error_model="numpy", **_no_refcount())
 def listen(
     p: Params,
     bp: BodyParams,
@@ -617,33 +655,16 @@ def listen(
     Robots that hear nobody keep their target with invite.commit, else go back to random
     search (kernel.lose_signal: the caller runs that alone when nobody invited).
     """
-    commit = p.commit
     hk = step_key(key, uint64(step))
-    nc = p.invite_cells
-    rng = p.invite_range
-    size = p.field_size
-    loss = bp.loss_probability
-    sd = bp.range_noise
     for i in range(behaviour.shape[0]):
         b = behaviour[i]
         if b != RANDOM_SEARCH and b != DIRECTED_SEARCH:
             continue
-        j, ex, ey = _hear(nc, rng, size, loss, sd, hk, x, y, invite_start, invite_items, i)
-        if j >= 0:
-            if b == DIRECTED_SEARCH and commit:
-                dx = target_x[i] - x[i]
-                dy = target_y[i] - y[i]
-                ex_ = ex - x[i]
-                ey_ = ey - y[i]
-                if ex_ * ex_ + ey_ * ey_ < dx * dx + dy * dy:
-                    target_x[i] = ex
-                    target_y[i] = ey
-            else:
-                target_x[i] = ex
-                target_y[i] = ey
-            behaviour[i] = DIRECTED_SEARCH
-        elif b == DIRECTED_SEARCH and not commit:
-            behaviour[i] = RANDOM_SEARCH
+        _listen_one(
+            p.commit, p.invite_cells, p.invite_range, p.field_size, bp.loss_probability,
+            bp.range_noise, hk, x, y, behaviour, target_x, target_y, invite_start,
+            invite_items, i, b,
+        )  # fmt: skip
 
 
 @njit(inline="always", cache=True)
@@ -664,7 +685,111 @@ def _turns(hk: uint64, max_turn: float, halvings: int, c: np.ndarray, s: np.ndar
             c[i], s[i] = turn(a, 2)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True)
+def _steer_one(
+    bp: BodyParams,
+    l: float,
+    hk: uint64,
+    sx: np.ndarray,
+    sy: np.ndarray,
+    target_x: np.ndarray,
+    target_y: np.ndarray,
+    head_x: np.ndarray,
+    head_y: np.ndarray,
+    body_start: np.ndarray,
+    body_items: np.ndarray,
+    mask: int,
+    close_items: np.ndarray,
+    at: int,
+    cap: int,
+    i: int,
+    b: int,
+    tc: float,
+    ts: float,
+) -> tuple:
+    """(m, lo, hi, vx, vy, arrive): searching robot i's heading (written) and displacement.
+
+    sx, sy are the robots' positions at the step's start. The bodies near i (within
+    sqrt(bp.close2)) are listed into close_items[at:], m of them (-1 if they do not fit below
+    cap: then its avoidance reads a list in the scratch after cap); close_items[lo:hi] is the
+    list the avoidance read. (tc, ts) is its random turn (_turns); arrive: the displacement
+    ends on the target.
+    """
+    avoid = bp.avoidance_range > 0.0
+    lo = at
+    hi = at
+    m = 0
+    if bp.grid_on:
+        m = _gather(bp.close2, sx, sy, i, body_start, body_items, mask, close_items, at, cap)
+        if m >= 0:
+            hi = at + m
+        elif avoid:
+            lo = cap
+            hi = cap + _gather(
+                bp.close2, sx, sy, i, body_start, body_items, mask, close_items, cap,
+                close_items.shape[0] - 1,
+            )  # fmt: skip
+    sense = 2.0 * bp.radius + bp.avoidance_range
+    hx = head_x[i]
+    hy = head_y[i]
+    vx = 0.0
+    vy = 0.0
+    arrive = False
+    side = 0.0
+    if b == RANDOM_SEARCH:
+        if avoid:
+            side = _avoid_side(sense, sx, sy, hx, hy, i, close_items, lo, hi)
+        if side == 0.0 and bp.turn_free:
+            # The point kernel's own heading (rng.heading), so that points walk its walk.
+            ux, uy = unit_heading(bits(hk, i, STREAM_HEADING))
+        else:
+            c = bp.avoid_cos if side != 0.0 else tc
+            s = side * bp.avoid_sin if side != 0.0 else ts
+            ux = c * hx - s * hy
+            uy = s * hx + c * hy
+        head_x[i] = ux
+        head_y[i] = uy
+        vx = l * ux
+        vy = l * uy
+    else:
+        dx = target_x[i] - sx[i]
+        dy = target_y[i] - sy[i]
+        d2 = dx * dx + dy * dy
+        if avoid and d2 > (bp.contact + bp.avoidance_range + l) ** 2:
+            side = _avoid_side(sense, sx, sy, hx, hy, i, close_items, lo, hi)
+        if side != 0.0:
+            s = side * bp.avoid_sin
+            ux = bp.avoid_cos * hx - s * hy
+            uy = s * hx + bp.avoid_cos * hy
+            head_x[i] = ux
+            head_y[i] = uy
+            vx = l * ux
+            vy = l * uy
+        elif d2 == 0.0:
+            arrive = True
+        else:
+            d = np.sqrt(d2)
+            ux = dx / d
+            uy = dy / d
+            if not bp.turn_free and hx * ux + hy * uy < bp.turn_cos:
+                # further round than max_turn: turn on the spot first, toward the target's side
+                s = bp.turn_sin if hx * uy - hy * ux > 0.0 else -bp.turn_sin
+                head_x[i] = bp.turn_cos * hx - s * hy
+                head_y[i] = s * hx + bp.turn_cos * hy
+            else:
+                head_x[i] = ux
+                head_y[i] = uy
+                if d <= l:
+                    vx = dx
+                    vy = dy
+                    arrive = True
+                else:
+                    vx = l * ux
+                    vy = l * uy
+    return m, lo, hi, vx, vy, arrive
+
+
+@njit(cache=True, error_model="numpy", **_no_refcount())
 def steer(
     p: Params,
     bp: BodyParams,
@@ -696,20 +821,13 @@ def steer(
     With the body grid on, each searching robot's nearby bodies (within sqrt(bp.close2) at the
     step's start) are listed once, for its avoidance here and its sweep in resolve:
     close_items[close_at[i] : close_at[i] + close_n[i]], or close_at[i] = -1 where the lists
-    are full (resolve then asks the grid again). (listen and steer are two stages, not one
-    loop: a stage this size inlined whole keeps Numba from pruning its references to the
-    arrays, an NRT incref and decref of each per step.)
+    are full (resolve then asks the grid again).
     """
-    l = p.step_length
     hk = step_key(key, uint64(step))
-    avoid = bp.avoidance_range > 0.0
-    dock2 = (bp.contact + bp.avoidance_range + l) ** 2
     n = behaviour.shape[0]
     cap = close_items.shape[0] - (9 * n + 10)  # the rest: one robot's list where they are full
     at = 0
-    close2 = bp.close2
     mask = int(geo[1])
-    sense = 2.0 * bp.radius + bp.avoidance_range
     if not bp.turn_free:
         _turns(hk, bp.max_turn, bp.turn_halvings, move_x, move_y)
     for i in range(n):
@@ -721,86 +839,16 @@ def steer(
         arrive[i] = False
         if b != RANDOM_SEARCH and b != DIRECTED_SEARCH:
             continue
-        # The bodies near i, for avoidance (below) and the sweep (resolve): close_items[lo:hi]
-        # (where the lists are full, in the scratch after them: close_at[i] = -1).
-        lo = 0
-        hi = 0
-        if bp.grid_on:
-            m = _gather(close2, x, y, i, body_start, body_items, mask, close_items, at, cap)
-            if m >= 0:
-                close_at[i] = at
-                close_n[i] = m
-                lo = at
-                at += m
-                hi = at
-            else:
-                close_at[i] = -1
-                if avoid:
-                    lo = cap
-                    hi = cap + _gather(
-                        close2, x, y, i, body_start, body_items, mask, close_items, cap,
-                        close_items.shape[0] - 1,
-                    )  # fmt: skip
-        hx = head_x[i]
-        hy = head_y[i]
-        if b == RANDOM_SEARCH:
-            side = _avoid_side(sense, x, y, hx, hy, i, close_items, lo, hi) if avoid else 0.0
-            if side == 0.0 and bp.turn_free:
-                # The point kernel's own heading (rng.heading), so that points walk its walk.
-                ux, uy = unit_heading(bits(hk, i, STREAM_HEADING))
-                head_x[i] = ux
-                head_y[i] = uy
-                move_x[i] = l * ux
-                move_y[i] = l * uy
-                continue
-            if side != 0.0:
-                c = bp.avoid_cos
-                s = side * bp.avoid_sin
-            else:
-                c = tc
-                s = ts
-            ux = c * hx - s * hy
-            uy = s * hx + c * hy
-            head_x[i] = ux
-            head_y[i] = uy
-            move_x[i] = l * ux
-            move_y[i] = l * uy
-            continue
-        dx = target_x[i] - x[i]
-        dy = target_y[i] - y[i]
-        d2 = dx * dx + dy * dy
-        if avoid and d2 > dock2:
-            side = _avoid_side(sense, x, y, hx, hy, i, close_items, lo, hi)
-            if side != 0.0:
-                s = side * bp.avoid_sin
-                ux = bp.avoid_cos * hx - s * hy
-                uy = s * hx + bp.avoid_cos * hy
-                head_x[i] = ux
-                head_y[i] = uy
-                move_x[i] = l * ux
-                move_y[i] = l * uy
-                continue
-        if d2 == 0.0:
-            arrive[i] = True
-            continue
-        d = np.sqrt(d2)
-        ux = dx / d
-        uy = dy / d
-        if not bp.turn_free and hx * ux + hy * uy < bp.turn_cos:
-            # further round than max_turn: turn on the spot first, toward the target's side
-            s = bp.turn_sin if hx * uy - hy * ux > 0.0 else -bp.turn_sin
-            head_x[i] = bp.turn_cos * hx - s * hy
-            head_y[i] = s * hx + bp.turn_cos * hy
-            continue
-        head_x[i] = ux
-        head_y[i] = uy
-        if d <= l:
-            move_x[i] = dx
-            move_y[i] = dy
-            arrive[i] = True
-        else:
-            move_x[i] = l * ux
-            move_y[i] = l * uy
+        m, lo, hi, vx, vy, there = _steer_one(
+            bp, p.step_length, hk, x, y, target_x, target_y, head_x, head_y, body_start,
+            body_items, mask, close_items, at, cap, i, b, tc, ts,
+        )  # fmt: skip
+        close_at[i] = at if m >= 0 else -1
+        close_n[i] = max(m, 0)
+        at += max(m, 0)
+        move_x[i] = vx
+        move_y[i] = vy
+        arrive[i] = there
 
 
 # --------------------------------------------------------------------------- stage 1c: move (resolve)
@@ -901,7 +949,62 @@ def _slide(
     return best
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True)
+def _move_one(
+    contact: float,
+    x: np.ndarray,
+    y: np.ndarray,
+    target_x: np.ndarray,
+    target_y: np.ndarray,
+    i: int,
+    vx: float,
+    vy: float,
+    arrive: bool,
+    items: np.ndarray,
+    lo: int,
+    hi: int,
+    near: np.ndarray,
+) -> None:
+    """Robot i moves by (vx, vy), stopping at its first contact with a body of items[lo:hi]
+    (where the bodies are now) and sliding along it; with nothing in the way and ``arrive``
+    set, it lands exactly on its target."""
+    px = x[i]
+    py = y[i]
+    j = -1
+    t = 1.0
+    k = 0
+    if hi > lo:
+        t, j, k = _sweep(contact, x, y, px, py, vx, vy, items, lo, hi, near)
+    if j < 0:
+        if arrive:
+            x[i] = target_x[i]
+            y[i] = target_y[i]
+        else:
+            x[i] = px + vx
+            y[i] = py + vy
+    else:
+        qx = px + t * vx
+        qy = py + t * vy
+        # Slide along body j with the rest of the step (its tangent only leads away from j).
+        nx_ = qx - x[j]
+        ny_ = qy - y[j]
+        nn = np.sqrt(nx_ * nx_ + ny_ * ny_)
+        rx = (1.0 - t) * vx
+        ry = (1.0 - t) * vy
+        if nn > 0.0:
+            nx_ /= nn
+            ny_ /= nn
+            dot = rx * nx_ + ry * ny_
+            rx -= dot * nx_
+            ry -= dot * ny_
+            t2 = _slide(contact, x, y, qx, qy, rx, ry, j, near, k)
+            qx += t2 * rx
+            qy += t2 * ry
+        x[i] = qx
+        y[i] = qy
+
+
+@njit(cache=True, error_model="numpy", **_no_refcount())
 def resolve(
     bp: BodyParams,
     x: np.ndarray,
@@ -926,66 +1029,93 @@ def resolve(
     where it was binned, so the bodies steer listed near it (or the 3 x 3 cells around its
     start, where its list did not fit) hold every body it can touch.
     """
-    bodies = bp.radius > 0.0
     scratch = 9 * x.shape[0] + 9  # and a spare slot (_gather)
     cap = close_items.shape[0] - scratch - 1
-    close2 = bp.close2
-    contact = bp.contact
     mask = int(geo[1])
     for i in range(x.shape[0]):
         vx = move_x[i]
         vy = move_y[i]
         if vx == 0.0 and vy == 0.0:
             continue
-        px = x[i]
-        py = y[i]
-        j = -1
-        t = 1.0
-        k = 0
-        if bodies:
+        lo = 0
+        hi = 0
+        if bp.radius > 0.0:
             lo = close_at[i]
             if lo >= 0:
                 hi = lo + close_n[i]
             else:  # steer's lists were full: ask the grid, into the scratch after them
                 lo = cap
                 hi = cap + _gather(
-                    close2, x, y, i, start, items, mask, close_items, cap, lo + scratch
+                    bp.close2, x, y, i, start, items, mask, close_items, cap, lo + scratch
                 )
-            if hi > lo:
-                t, j, k = _sweep(contact, x, y, px, py, vx, vy, close_items, lo, hi, near)
-        if j < 0:
-            if arrive[i]:
-                x[i] = target_x[i]
-                y[i] = target_y[i]
-            else:
-                x[i] = px + vx
-                y[i] = py + vy
-            continue
-        qx = px + t * vx
-        qy = py + t * vy
-        # Slide along body j with the rest of the step (its tangent only leads away from j).
-        nx_ = qx - x[j]
-        ny_ = qy - y[j]
-        nn = np.sqrt(nx_ * nx_ + ny_ * ny_)
-        rx = (1.0 - t) * vx
-        ry = (1.0 - t) * vy
-        if nn > 0.0:
-            nx_ /= nn
-            ny_ /= nn
-            dot = rx * nx_ + ry * ny_
-            rx -= dot * nx_
-            ry -= dot * ny_
-            t2 = _slide(contact, x, y, qx, qy, rx, ry, j, near, k)
-            qx += t2 * rx
-            qy += t2 * ry
-        x[i] = qx
-        y[i] = qy
+        _move_one(
+            bp.contact, x, y, target_x, target_y, i, vx, vy, arrive[i], close_items, lo, hi, near
+        )
 
 
 # --------------------------------------------------------------------------- stage 2: detect
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True)
+def _detect_one(
+    r: float,
+    size: float,
+    nc: int,
+    scale: float,
+    dp: float,
+    arrive2: float,
+    bodies: bool,
+    hk: uint64,
+    x: np.ndarray,
+    y: np.ndarray,
+    behaviour: np.ndarray,
+    patch: np.ndarray,
+    target_x: np.ndarray,
+    target_y: np.ndarray,
+    prey_x: np.ndarray,
+    prey_y: np.ndarray,
+    prey_left: np.ndarray,
+    start: np.ndarray,
+    items: np.ndarray,
+    i: int,
+    b: int,
+) -> None:
+    """Searching robot i (behaviour b) on a patch with prey notices it (probability dp) and
+    grazes; a recruit at its target that noticed nothing goes back to random search.
+
+    Patch centres lie in the field, so a robot further than r (the patch radius) outside it
+    is on none: most robots of a correlated walk are, and skip the patch grid."""
+    xi = x[i]
+    yi = y[i]
+    c = cell_of(yi, scale, nc) * nc + cell_of(xi, scale, nc)
+    best = -1
+    best_d2 = r * r
+    near_field = -r <= xi <= size + r and -r <= yi <= size + r
+    for q in range(start[c], start[c + 1] if near_field else start[c]):
+        k = items[q]
+        if prey_left[k] <= 0.0:
+            continue
+        dx = x[i] - prey_x[k]
+        dy = y[i] - prey_y[k]
+        d2 = dx * dx + dy * dy
+        if d2 < best_d2 or (d2 == best_d2 and (best < 0 or k < best)):
+            best_d2 = d2
+            best = k
+    if best >= 0 and (dp >= 1.0 or draw(hk, i, STREAM_DETECT) < dp):
+        behaviour[i] = GRAZING
+        patch[i] = best
+    elif b == DIRECTED_SEARCH:
+        if bodies:
+            dx = target_x[i] - x[i]
+            dy = target_y[i] - y[i]
+            there = dx * dx + dy * dy <= arrive2
+        else:
+            there = x[i] == target_x[i] and y[i] == target_y[i]
+        if there:
+            behaviour[i] = RANDOM_SEARCH
+
+
+@njit(cache=True, error_model="numpy", **_no_refcount())
 def detect(
     p: Params,
     bp: BodyParams,
@@ -1009,41 +1139,106 @@ def detect(
     sensing.detect_probability. A recruit that reached its target (a body: touches it) and
     noticed no prey goes back to random search.
     """
-    r2 = p.patch_radius * p.patch_radius
-    nc = p.patch_cells
-    scale = nc / p.field_size
-    dp = bp.detect_probability
-    arrive2 = (bp.contact * (1.0 + OVERLAP_TOLERANCE)) ** 2
     hk = step_key(key, uint64(step))
+    arrive2 = (bp.contact * (1.0 + OVERLAP_TOLERANCE)) ** 2
     for i in range(behaviour.shape[0]):
         b = behaviour[i]
         if b != RANDOM_SEARCH and b != DIRECTED_SEARCH:
             continue
-        c = cell_of(y[i], scale, nc) * nc + cell_of(x[i], scale, nc)
-        best = -1
-        best_d2 = r2
-        for q in range(start[c], start[c + 1]):
-            k = items[q]
-            if prey_left[k] <= 0.0:
-                continue
-            dx = x[i] - prey_x[k]
-            dy = y[i] - prey_y[k]
-            d2 = dx * dx + dy * dy
-            if d2 < best_d2 or (d2 == best_d2 and (best < 0 or k < best)):
-                best_d2 = d2
-                best = k
-        if best >= 0 and (dp >= 1.0 or draw(hk, i, STREAM_DETECT) < dp):
-            behaviour[i] = GRAZING
-            patch[i] = best
-        elif b == DIRECTED_SEARCH:
-            if bp.radius > 0.0:
-                dx = target_x[i] - x[i]
-                dy = target_y[i] - y[i]
-                there = dx * dx + dy * dy <= arrive2
-            else:
-                there = x[i] == target_x[i] and y[i] == target_y[i]
-            if there:
-                behaviour[i] = RANDOM_SEARCH
+        _detect_one(
+            p.patch_radius, p.field_size, p.patch_cells, p.patch_cells / p.field_size,
+            bp.detect_probability, arrive2, bp.radius > 0.0, hk, x, y, behaviour, patch,
+            target_x, target_y, prey_x, prey_y, prey_left, start, items, i, b,
+        )  # fmt: skip
+
+
+# --------------------------------------------------------------------------- stages 1 and 2 in one pass
+
+
+@njit(cache=True, error_model="numpy", **_no_refcount())
+def search(
+    p: Params,
+    bp: BodyParams,
+    key: uint64,
+    step: int,
+    heard: bool,
+    x: np.ndarray,
+    y: np.ndarray,
+    behaviour: np.ndarray,
+    patch: np.ndarray,
+    target_x: np.ndarray,
+    target_y: np.ndarray,
+    prey_x: np.ndarray,
+    prey_y: np.ndarray,
+    prey_left: np.ndarray,
+    patch_start: np.ndarray,
+    patch_items: np.ndarray,
+    invite_start: np.ndarray,
+    invite_items: np.ndarray,
+    head_x: np.ndarray,
+    head_y: np.ndarray,
+    start_x: np.ndarray,
+    start_y: np.ndarray,
+    turn_c: np.ndarray,
+    turn_s: np.ndarray,
+    body_start: np.ndarray,
+    body_items: np.ndarray,
+    geo: np.ndarray,
+    close_items: np.ndarray,
+    near: np.ndarray,
+) -> None:
+    """listen, steer, resolve and detect in one pass over the searching robots, robot by
+    robot: the same step as the four stages one after another (simulate_run's; record_run and
+    chipmunk run the stages).
+
+    Robot i's listen, steer and detect read only its own state, the inviters' positions (they
+    graze: nobody moves them this step) and, for its avoidance and its list of nearby bodies,
+    everyone's positions at the step's start (start_x, start_y, copied here); its move reads
+    the others where they are now, as resolve does. So the order of the robots' stages does
+    not change the step, and a robot's list is needed only for its own move: each is written
+    at the start of close_items (no robot's list is ever full).
+    """
+    hk = step_key(key, uint64(step))
+    n = behaviour.shape[0]
+    l = p.step_length
+    mask = int(geo[1])
+    cap = close_items.shape[0] - 1
+    arrive2 = (bp.contact * (1.0 + OVERLAP_TOLERANCE)) ** 2
+    if bp.grid_on:
+        for i in range(n):
+            start_x[i] = x[i]
+            start_y[i] = y[i]
+    if not bp.turn_free:
+        _turns(hk, bp.max_turn, bp.turn_halvings, turn_c, turn_s)
+    for i in range(n):
+        b = behaviour[i]
+        if b != RANDOM_SEARCH and b != DIRECTED_SEARCH:
+            continue
+        if heard:
+            _listen_one(
+                p.commit, p.invite_cells, p.invite_range, p.field_size, bp.loss_probability,
+                bp.range_noise, hk, x, y, behaviour, target_x, target_y, invite_start,
+                invite_items, i, b,
+            )  # fmt: skip
+            b = behaviour[i]
+        elif b == DIRECTED_SEARCH and not p.commit:
+            b = RANDOM_SEARCH  # kernel.lose_signal
+            behaviour[i] = b
+        m, lo, hi, vx, vy, there = _steer_one(
+            bp, l, hk, start_x if bp.grid_on else x, start_y if bp.grid_on else y, target_x,
+            target_y, head_x, head_y, body_start, body_items, mask, close_items, 0, cap, i, b,
+            turn_c[i], turn_s[i],
+        )  # fmt: skip
+        if vx != 0.0 or vy != 0.0:
+            _move_one(
+                bp.contact, x, y, target_x, target_y, i, vx, vy, there, close_items, 0,
+                m if bp.radius > 0.0 else 0, near,
+            )  # fmt: skip
+        _detect_one(
+            p.patch_radius, p.field_size, p.patch_cells, p.patch_cells / p.field_size,
+            bp.detect_probability, arrive2, bp.radius > 0.0, hk, x, y, behaviour, patch,
+            target_x, target_y, prey_x, prey_y, prey_left, patch_start, patch_items, i, b,
+        )  # fmt: skip
 
 
 # --------------------------------------------------------------------------- runs
@@ -1064,6 +1259,8 @@ class Extra(NamedTuple):
     close_items: np.ndarray  # int32[robots * min(robots, 16) + 64 + 9 robots + 9], scratch
     close_at: np.ndarray  # int32[robots]: each searcher (steer), -1 where the lists are full
     close_n: np.ndarray  # int32[robots]
+    start_x: np.ndarray  # float64[robots], scratch: positions at the step's start (search)
+    start_y: np.ndarray
 
 
 @njit(cache=True)
@@ -1100,6 +1297,8 @@ def initial_extra(p: Params, bp: BodyParams, key: uint64) -> Extra:
         np.zeros(n * min(n, CLOSE_PER_ROBOT) + 64 + 9 * n + 10, np.int32),
         np.full(n, -1, np.int32),
         np.zeros(n, np.int32),
+        np.zeros(n),
+        np.zeros(n),
     )
     return e
 
@@ -1142,6 +1341,18 @@ def _after_move(
         p, bp, x, y, behaviour, patch, target_x, target_y, prey_x, prey_y, prey_left,
         patch_cell_start, patch_cell_items, key, t,
     )  # fmt: skip
+    _kernel_stages(
+        p, key, t, x, y, behaviour, patch, prey_left, load, grazed, demand, tally, graze_start,
+        graze_items, hunger, loneliness, inviting, near_start, near_items,
+    )  # fmt: skip
+
+
+@njit(inline="always", cache=True)
+def _kernel_stages(
+    p, key, t, x, y, behaviour, patch, prey_left, load, grazed, demand, tally, graze_start,
+    graze_items, hunger, loneliness, inviting, near_start, near_items,
+):  # fmt: skip
+    """Stages 3 to 5, the kernel's own: graze, emotions and invites, the invite tally."""
     kernel.graze(
         p, key, t, behaviour, load, grazed, patch, prey_left, demand, tally, graze_start,
         graze_items,
@@ -1159,9 +1370,12 @@ def _steps(
     prey_left, patch_cell_start, patch_cell_items, load, grazed, demand, tally, graze_start,
     graze_items, hunger, loneliness, inviting, near_start, near_items, invite_start,
     invite_items, invite_reps, head_x, head_y, move_x, move_y, arrive, body_start,
-    body_items, near, geo, close_items, close_at, close_n,
+    body_items, near, geo, close_items, start_x, start_y,
 ):  # fmt: skip
     """simulate_run's steps: every stage of each, the curve, and the step that removed half.
+
+    Stages 1 and 2 are one pass (search), the same step as record_run's listen, steer,
+    resolve and detect one after another.
 
     Compiled without Numba's reference counting (NRT): it takes arrays and allocates none, so
     nothing it holds can be freed while it runs. With it, each step took and dropped a
@@ -1172,18 +1386,21 @@ def _steps(
     steps_to_half = -1.0
     for t in range(p.steps):
         heard = tally[T_INVITERS] > 0
-        _before_move(
-            p, bp, key, t, x, y, behaviour, target_x, target_y, inviting, invite_reps,
-            graze_start, graze_items, invite_start, invite_items, heard, head_x, head_y,
-            move_x, move_y, arrive, body_start, body_items, geo, close_items, close_at, close_n,
+        if heard:
+            kernel.bin_inviters(
+                p, x, y, inviting, invite_reps, graze_start, graze_items, invite_start,
+                invite_items,
+            )  # fmt: skip
+        if bp.grid_on:
+            bin_bodies(bp, x, y, body_start, body_items, geo)
+        search(
+            p, bp, key, t, heard, x, y, behaviour, patch, target_x, target_y, prey_x, prey_y,
+            prey_left, patch_cell_start, patch_cell_items, invite_start, invite_items, head_x,
+            head_y, start_x, start_y, move_x, move_y, body_start, body_items, geo, close_items,
+            near,
         )  # fmt: skip
-        resolve(
-            bp, x, y, target_x, target_y, move_x, move_y, arrive, body_start, body_items, geo,
-            close_items, close_at, close_n, near,
-        )  # fmt: skip
-        _after_move(
-            p, bp, key, t, x, y, behaviour, patch, target_x, target_y, prey_x, prey_y,
-            prey_left, patch_cell_start, patch_cell_items, load, grazed, demand, tally,
+        _kernel_stages(
+            p, key, t, x, y, behaviour, patch, prey_left, load, grazed, demand, tally,
             graze_start, graze_items, hunger, loneliness, inviting, near_start, near_items,
         )  # fmt: skip
         curve[t] = tally[T_REMOVED]
@@ -1262,14 +1479,14 @@ def simulate_run(p: Params, bp: BodyParams, seed: int, run: int, curve: np.ndarr
     ) = s  # fmt: skip
     (
         head_x, head_y, move_x, move_y, arrive, body_start, body_items, near, geo, close_items,
-        close_at, close_n,
+        close_at, close_n, start_x, start_y,
     ) = e  # fmt: skip
     steps_to_half = _steps(
         p, bp, key, half, curve, x, y, behaviour, patch, target_x, target_y, prey_x, prey_y,
         prey_left, patch_cell_start, patch_cell_items, load, grazed, demand, tally,
         graze_start, graze_items, hunger, loneliness, inviting, near_start, near_items,
         invite_start, invite_items, invite_reps, head_x, head_y, move_x, move_y, arrive,
-        body_start, body_items, near, geo, close_items, close_at, close_n,
+        body_start, body_items, near, geo, close_items, start_x, start_y,
     )  # fmt: skip
     return _tallies(tally, steps_to_half)
 
