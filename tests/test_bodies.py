@@ -314,21 +314,67 @@ def test_a_body_study_with_sensitivity_passes_the_checks_before_it_runs(tmp_path
     assert not (tmp_path / "study").exists()
 
 
-def test_a_recorded_run_is_the_run():
-    """record_run steps through before_move / after_move, simulate_run through the arrays:
-    the same run either way."""
+@pytest.mark.parametrize(
+    "scenario, overrides, cells",
+    [
+        ("bodies-b", {}, None),
+        ("bodies-a", {}, 4),  # four buckets: every query walks the lists
+        ("bodies-a", {"directed.signal_lost": "commit"}, None),
+        ("bodies-a", {"robots.radius": 0.0}, None),  # avoidance alone: the grid, no bodies
+        ("bodies-a", {"robots.avoidance_range": 0.0, "robots.max_turn": math.pi}, None),
+        ("bodies-a", {"robots.radius": 0.0, "robots.avoidance_range": 0.0}, None),  # no grid
+        ("bodies-b", {"release.scatter": 6.0, "radio.range_noise": 4.0}, None),
+    ],
+)
+def test_a_recorded_run_is_the_run(scenario, overrides, cells):
+    """record_run steps through the stages one after another (before_move, resolve,
+    after_move: listen, steer, resolve, detect for every robot in turn), simulate_run through
+    search, which runs them robot by robot in one pass: the same run either way."""
     from emoswarm.engine import record_buffers
 
-    config = load_scenario("bodies-b", {"steps": 300})
+    config = load_scenario(scenario, {"steps": 400, **overrides})
     p, bp = bodies.make_body_params(config, make_params(config, BUILTIN["hl"]))
+    if cells is not None:
+        bp = bp._replace(cells=cells)
     for run in range(2):
         curve = np.zeros(p.steps)
-        got = bodies.record_run(
-            p, bp, 4, run, curve, record_buffers(p), np.zeros((p.steps + 1, p.robots))
-        )
+        rec = record_buffers(p)
+        got = bodies.record_run(p, bp, 4, run, curve, rec, np.zeros((p.steps + 1, p.robots)))
         want_curve = np.zeros((1, p.steps))
         want = bodies.simulate_runs(p, bp, 4, np.array([run]), want_curve)[0]
         assert np.array_equal(got, want) and np.array_equal(curve, want_curve[0])
+        assert want[0] > 0  # prey was removed: the runs did something to compare
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    n=st.integers(1, 40),
+    cells=st.sampled_from([4, 64, 4096]),
+    seed=st.integers(0, 2**32 - 1),
+    spread=st.sampled_from([0.3, 3.0, 300.0]),
+)
+def test_gather_lists_exactly_the_bodies_within_reach(n, cells, seed, spread):
+    """_gather (the grid's query, with its shortcut for a robot alone in its nine buckets)
+    lists each body within sqrt(close2) of a robot, and no other, whatever the hash
+    collisions; a body may appear twice, never one out of reach, never the robot itself."""
+    config = load_scenario("bodies-a", {"steps": 5})
+    _, bp = bodies.make_body_params(config, make_params(config, BUILTIN["hl"]))
+    bp = bp._replace(cells=cells)
+    rng = np.random.default_rng(seed)
+    x = rng.normal(0.0, spread, n)
+    y = rng.normal(0.0, spread, n)
+    x[n // 2 :] = x[: n - n // 2] + rng.uniform(-2.0, 2.0, n - n // 2)  # near pairs
+    head = np.zeros(cells + 2, np.int32)
+    items = np.zeros(2 * n, np.int32)
+    geo = np.zeros(6)
+    bodies.bin_bodies(bp, x, y, head, items, geo)
+    out = np.zeros(9 * n + 10, np.int32)
+    d2 = (x[:, None] - x[None, :]) ** 2 + (y[:, None] - y[None, :]) ** 2
+    for i in range(n):
+        m = bodies._gather(bp.close2, x, y, i, head, items, int(geo[1]), out, 0, out.size - 1)
+        listed = set(out[:m].tolist())
+        assert m >= len(listed)
+        assert listed == {j for j in range(n) if j != i and d2[i, j] <= bp.close2}
 
 
 @settings(max_examples=40, deadline=None)

@@ -38,9 +38,15 @@ runs the point kernel itself (``engine.run_batch``); with radius 0, max_turn pi 
 this module's step equals the point kernel's exactly (tests/test_bodies.py checks both).
 
 A step here is the kernel's step with stages 1 and 2 replaced: :func:`listen` (who hears
-whom), :func:`steer` (heading and displacement), :func:`resolve` (move without overlap; ``engine/chipmunk.py`` does
-this part with pymunk instead), :func:`detect` (with the detect probability); then the
-kernel's own stages ``graze``, ``emotions_and_invites`` and ``tally_invites``. With any
+whom), :func:`steer` (heading and displacement), :func:`resolve` (move without overlap;
+``engine/chipmunk.py`` does this part with pymunk instead), :func:`detect` (with the detect
+probability); then the kernel's own stages ``graze``, ``emotions_and_invites`` and
+``tally_invites``. simulate_run runs the first four robot by robot in one pass
+(:func:`search`, the same step: robot i's stages read nothing another robot's stages of this
+step write but positions, and those it reads where the stage order says); record_run and
+chipmunk run them one after another. The stages are compiled without Numba's reference
+counting (they allocate nothing): a per-robot helper inlined into a loop with it took and
+dropped a reference to each array it was handed, per robot. With any
 heading allowed (max_turn >= pi) a random-search step is the kernel's: the unit vector
 ``rng.heading`` of the same draw, times l (its angle is kept as the robot's heading).
 """
@@ -430,9 +436,7 @@ def _gather(
     """The bodies j != i within sqrt(r2) of robot i, from the 3 x 3 cells around the cell it
     was binned in (bucket mask; bin_bodies' lists, whose cells are at least sqrt(r2) wide),
     into out[at:]: their count, or -1 if they do not fit below cap. Robot i must be where it
-    was binned; the others may have moved. (Per-robot helpers take numbers, not Params or
-    BodyParams: an inlined call handed a tuple that holds arrays takes and drops a reference
-    to each.)
+    was binned; the others may have moved.
 
     A body may be listed twice (two of the nine cells in one bucket); no stage's result
     depends on it, nor on the order of the list.
@@ -1303,10 +1307,12 @@ def initial_extra(p: Params, bp: BodyParams, key: uint64) -> Extra:
     return e
 
 
-# The stages of a step, on arrays. A run (simulate_run) takes the arrays out of its State and
-# Extra once and calls these every step: handing the tuples themselves to a compiled function
-# takes and drops a reference to each of their arrays per call (engine/kernel.py's docstring),
-# which was most of a 60-robot step. Inlined, so they pay nothing either.
+# The stages of a step, on arrays: before the move (bin, listen, steer) and after it (detect,
+# then the kernel's stages). record_run and chipmunk call them through before_move and
+# after_move; simulate_run's loop (_steps) takes the arrays out of its State and Extra once and
+# calls bin_bodies, search and _kernel_stages: handing the tuples themselves to a compiled
+# function takes and drops a reference to each of their arrays per call
+# (engine/kernel.py's docstring), which was most of a 60-robot step.
 
 
 @njit(inline="always", cache=True)
