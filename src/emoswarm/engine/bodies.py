@@ -112,11 +112,11 @@ MAX_SCATTER_ATTEMPTS = 10_000
 MAX_SCATTER_COVER = 0.35
 #: The body grid hashes its cells into a power of two of buckets, this many per robot (at
 #: least 64 buckets): a query's nine cells then rarely share a bucket with another robot's
-#: cell, so most queries of a sparse swarm find only the robot itself. bin_bodies empties only
-#: the buckets it used, so the table's size costs memory, not time (at 60 robots, bodies-a,
-#: with reference counting still in the step loop: 4 per robot 57 ns per robot-step, 16: 44,
-#: 64: 41, 256: 40).
-BUCKETS_PER_ROBOT = 64
+#: cell, so most queries of a sparse swarm find the robot alone in its nine buckets and stop
+#: there (_gather). bin_bodies empties only the buckets it used, so the table's size costs
+#: memory, not time (at 60 robots, bodies-a, ns per robot-step, one thread: 16 per robot 49.8,
+#: 64: 41.2, 256: 39.6, 1024: 39.2; 1e3 to 1e5 robots the same with 64 or 256).
+BUCKETS_PER_ROBOT = 256
 #: ... and never more than this many buckets (16 MB of int32).
 MAX_BODY_CELLS = 1 << 22
 #: Rows of the body grid are hashed, columns are not: the cells (gx - 1 .. gx + 1, gy) are three
