@@ -1091,11 +1091,15 @@ def _detect_one(
     is on none: most robots of a correlated walk are, and skip the patch grid."""
     xi = x[i]
     yi = y[i]
-    c = cell_of(yi, scale, nc) * nc + cell_of(xi, scale, nc)
     best = -1
     best_d2 = r * r
-    near_field = -r <= xi <= size + r and -r <= yi <= size + r
-    for q in range(start[c], start[c + 1] if near_field else start[c]):
+    first = 0
+    end = 0
+    if -r <= xi <= size + r and -r <= yi <= size + r:
+        c = cell_of(yi, scale, nc) * nc + cell_of(xi, scale, nc)
+        first = start[c]
+        end = start[c + 1]
+    for q in range(first, end):
         k = items[q]
         if prey_left[k] <= 0.0:
             continue
