@@ -346,6 +346,19 @@ def test_a_recorded_run_is_the_run(scenario, overrides, cells):
         assert want[0] > 0  # prey was removed: the runs did something to compare
 
 
+def _body_grid(n: int, cells: int) -> tuple:
+    """bodies-a's BodyParams with ``cells`` buckets, and an empty grid for n robots
+    (head with the two mirrored buckets, items, geo)."""
+    config = load_scenario("bodies-a", {"steps": 5})
+    _, bp = bodies.make_body_params(config, make_params(config, BUILTIN["hl"]))
+    return (
+        bp._replace(cells=cells),
+        np.zeros(cells + 2, np.int32),
+        np.zeros(2 * n, np.int32),
+        np.zeros(6),
+    )
+
+
 @settings(max_examples=60, deadline=None)
 @given(
     n=st.integers(1, 40),
@@ -357,16 +370,11 @@ def test_gather_lists_exactly_the_bodies_within_reach(n, cells, seed, spread):
     """_gather (the grid's query, with its shortcut for a robot alone in its nine buckets)
     lists each body within sqrt(close2) of a robot, and no other, whatever the hash
     collisions; a body may appear twice, never one out of reach, never the robot itself."""
-    config = load_scenario("bodies-a", {"steps": 5})
-    _, bp = bodies.make_body_params(config, make_params(config, BUILTIN["hl"]))
-    bp = bp._replace(cells=cells)
+    bp, head, items, geo = _body_grid(n, cells)
     rng = np.random.default_rng(seed)
     x = rng.normal(0.0, spread, n)
     y = rng.normal(0.0, spread, n)
     x[n // 2 :] = x[: n - n // 2] + rng.uniform(-2.0, 2.0, n - n // 2)  # near pairs
-    head = np.zeros(cells + 2, np.int32)
-    items = np.zeros(2 * n, np.int32)
-    geo = np.zeros(6)
     bodies.bin_bodies(bp, x, y, head, items, geo)
     out = np.zeros(9 * n + 10, np.int32)
     d2 = (x[:, None] - x[None, :]) ** 2 + (y[:, None] - y[None, :]) ** 2
@@ -387,13 +395,8 @@ def test_gather_lists_exactly_the_bodies_within_reach(n, cells, seed, spread):
 def test_the_body_grid_lists_every_robot_once_in_its_bucket(n, cells, seed, spread):
     """bin_bodies' linked lists, binned twice (the second time empties only the buckets the
     first used): each bucket lists exactly the robots whose cell hashes to it, each once."""
-    config = load_scenario("bodies-a", {"steps": 5})
-    _, bp = bodies.make_body_params(config, make_params(config, BUILTIN["hl"]))
-    bp = bp._replace(cells=cells)
+    bp, head, items, geo = _body_grid(n, cells)  # head not yet emptied: geo[2] == 0 says so
     rng = np.random.default_rng(seed)
-    head = np.zeros(cells + 2, np.int32)  # not yet emptied: geo[2] == 0 says so
-    items = np.zeros(2 * n, np.int32)
-    geo = np.zeros(6)
     for _ in range(2):
         x = rng.normal(0.0, spread, n)
         y = rng.normal(0.0, spread, n)

@@ -711,13 +711,12 @@ def _steer_one(
     tc: float,
     ts: float,
 ) -> tuple:
-    """(m, lo, hi, vx, vy, arrive): searching robot i's heading (written) and displacement.
+    """(m, vx, vy, arrive): searching robot i's heading (written) and displacement.
 
     sx, sy are the robots' positions at the step's start. The bodies near i (within
     sqrt(bp.close2)) are listed into close_items[at:], m of them (-1 if they do not fit below
-    cap: then its avoidance reads a list in the scratch after cap); close_items[lo:hi] is the
-    list the avoidance read. (tc, ts) is its random turn (_turns); arrive: the displacement
-    ends on the target.
+    cap: then its avoidance reads a list in the scratch after cap). (tc, ts) is its random
+    turn (_turns); arrive: the displacement ends on the target.
     """
     avoid = bp.avoidance_range > 0.0
     lo = at
@@ -790,7 +789,7 @@ def _steer_one(
                 else:
                     vx = l * ux
                     vy = l * uy
-    return m, lo, hi, vx, vy, arrive
+    return m, vx, vy, arrive
 
 
 @njit(cache=True, error_model="numpy", **_no_refcount())
@@ -843,7 +842,7 @@ def steer(
         arrive[i] = False
         if b != RANDOM_SEARCH and b != DIRECTED_SEARCH:
             continue
-        m, lo, hi, vx, vy, there = _steer_one(
+        m, vx, vy, there = _steer_one(
             bp, p.step_length, hk, x, y, target_x, target_y, head_x, head_y, body_start,
             body_items, mask, close_items, at, cap, i, b, tc, ts,
         )  # fmt: skip
@@ -1103,8 +1102,8 @@ def _detect_one(
         k = items[q]
         if prey_left[k] <= 0.0:
             continue
-        dx = x[i] - prey_x[k]
-        dy = y[i] - prey_y[k]
+        dx = xi - prey_x[k]
+        dy = yi - prey_y[k]
         d2 = dx * dx + dy * dy
         if d2 < best_d2 or (d2 == best_d2 and (best < 0 or k < best)):
             best_d2 = d2
@@ -1212,6 +1211,8 @@ def search(
     mask = int(geo[1])
     cap = close_items.shape[0] - 1
     arrive2 = (bp.contact * (1.0 + OVERLAP_TOLERANCE)) ** 2
+    scale = p.patch_cells / p.field_size
+    bodies = bp.radius > 0.0
     if bp.grid_on:
         for i in range(n):
             start_x[i] = x[i]
@@ -1232,7 +1233,7 @@ def search(
         elif b == DIRECTED_SEARCH and not p.commit:
             b = RANDOM_SEARCH  # kernel.lose_signal
             behaviour[i] = b
-        m, lo, hi, vx, vy, there = _steer_one(
+        m, vx, vy, there = _steer_one(
             bp, l, hk, start_x if bp.grid_on else x, start_y if bp.grid_on else y, target_x,
             target_y, head_x, head_y, body_start, body_items, mask, close_items, 0, cap, i, b,
             turn_c[i], turn_s[i],
@@ -1240,12 +1241,12 @@ def search(
         if vx != 0.0 or vy != 0.0:
             _move_one(
                 bp.contact, x, y, target_x, target_y, i, vx, vy, there, close_items, 0,
-                m if bp.radius > 0.0 else 0, near,
+                m if bodies else 0, near,
             )  # fmt: skip
         _detect_one(
-            p.patch_radius, p.field_size, p.patch_cells, p.patch_cells / p.field_size,
-            bp.detect_probability, arrive2, bp.radius > 0.0, hk, x, y, behaviour, patch,
-            target_x, target_y, prey_x, prey_y, prey_left, patch_start, patch_items, i, b,
+            p.patch_radius, p.field_size, p.patch_cells, scale, bp.detect_probability, arrive2,
+            bodies, hk, x, y, behaviour, patch, target_x, target_y, prey_x, prey_y, prey_left,
+            patch_start, patch_items, i, b,
         )  # fmt: skip
 
 
@@ -1257,7 +1258,8 @@ class Extra(NamedTuple):
 
     head_x: np.ndarray  # float64[robots]: the heading, a unit vector (angle: arctan2(y, x))
     head_y: np.ndarray
-    move_x: np.ndarray  # float64[robots], scratch: this step's planned displacement
+    move_x: np.ndarray  # float64[robots], scratch: the robots' random turns (_turns), then
+    # this step's planned displacement (steer); search keeps only the turns in them
     move_y: np.ndarray
     arrive: np.ndarray  # bool[robots], scratch: the displacement ends on the target
     body_start: np.ndarray  # int32[cells]: each bucket's first robot, -1 if none (bin_bodies)
