@@ -88,6 +88,7 @@ from emoswarm.engine.rng import (
     STREAM_SCATTER_R,
     STREAM_TURN,
     bits,
+    centred,
     draw,
     mix64,
     run_key,
@@ -673,20 +674,28 @@ def listen(
 
 @njit(inline="always", cache=True)
 def _turns(hk: uint64, max_turn: float, halvings: int, c: np.ndarray, s: np.ndarray) -> None:
-    """Every robot's random turn of this step, (cos, sin) into c and s: a loop of its own, one
-    per number of halvings, so that LLVM runs it on four robots at a time."""
+    """Every robot's random turn of this step, (cos, sin) into c and s, in loops of their own
+    that LLVM runs on four robots at a time.
+
+    Two loops: the angles into c (the draws' hash, robot i's counter i * C_ROBOT + stream kept
+    as a running sum, and rng.centred), then their cosines and sines, one loop per number of
+    halvings. One loop doing both is bound by the latency of one robot's chain of
+    multiplications (hash, then polynomial), about twice as slow; the results are the same.
+    """
+    n = c.shape[0]
+    counter = uint64(STREAM_TURN)
+    for i in range(n):
+        c[i] = max_turn * centred(mix64(hk ^ counter))
+        counter += _C_ROBOT
     if halvings == 0:
-        for i in range(c.shape[0]):
-            a = max_turn * (2.0 * draw(hk, i, STREAM_TURN) - 1.0)
-            c[i], s[i] = turn(a, 0)
+        for i in range(n):
+            c[i], s[i] = turn(c[i], 0)
     elif halvings == 1:
-        for i in range(c.shape[0]):
-            a = max_turn * (2.0 * draw(hk, i, STREAM_TURN) - 1.0)
-            c[i], s[i] = turn(a, 1)
+        for i in range(n):
+            c[i], s[i] = turn(c[i], 1)
     else:
-        for i in range(c.shape[0]):
-            a = max_turn * (2.0 * draw(hk, i, STREAM_TURN) - 1.0)
-            c[i], s[i] = turn(a, 2)
+        for i in range(n):
+            c[i], s[i] = turn(c[i], 2)
 
 
 @njit(inline="always", cache=True)

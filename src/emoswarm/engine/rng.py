@@ -16,7 +16,9 @@ the circle and |vector| = 1 to a few ulp (MODEL.md, "Headings").
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, uint64
+from llvmlite import ir
+from numba import njit, types, uint64
+from numba.extending import intrinsic
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -28,6 +30,9 @@ _S31 = np.uint64(31)
 _S11 = np.uint64(11)
 _TO_UNIT = 1.0 / 9007199254740992.0  # 2**-53
 _TO_OCTANT = 0.7853981633974483 / 9007199254740992.0  # (pi / 4) * 2**-53
+_M52 = np.uint64((1 << 52) - 1)
+_S52 = np.uint64(52)
+_EXP52 = np.uint64(0x4330000000000000)  # the bits of the double 2**52
 _ONE = np.uint64(1)
 _TWO = np.uint64(2)
 _FOUR = np.uint64(4)
@@ -93,6 +98,32 @@ def draw(skey: uint64, robot: int, stream: int) -> float:
 def bits(skey: uint64, robot: int, stream: int) -> uint64:
     """The 64 random bits behind :func:`draw` (``draw`` keeps the top 53) for ``skey = step_key(...)``."""
     return mix64(skey ^ (uint64(robot) * _C_ROBOT + uint64(stream)))
+
+
+@intrinsic
+def _as_double(typingctx, v):
+    """The double whose 64 bits are the uint64 v (a bit cast: no instruction)."""
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+
+    return types.float64(types.uint64), codegen
+
+
+@njit(inline="always", cache=True)
+def centred(h: uint64) -> float:
+    """``2 * u - 1`` in [-1, 1) for u the draw of the 64 random bits h (``float(h >> 11) *
+    2**-53``, as :func:`draw`): the same double, bit for bit, without converting a 64-bit
+    integer to a double, which AVX2 cannot do four at a time (LLVM then converts lane by lane).
+
+    With v = h >> 11 < 2**53, 2 u - 1 = (v - 2**52) * 2**-52. The low 52 bits m of v, put under
+    the exponent of 2**52, are the double 2**52 + m; subtracting 2**52 (bit 52 of v set) or
+    2**53 (not set) leaves v - 2**52 exactly.
+    """
+    v = h >> _S11
+    f = _as_double((v & _M52) | _EXP52)
+    f -= 4503599627370496.0 if (v >> _S52) != uint64(0) else 9007199254740992.0
+    return f * 2.220446049250313e-16
 
 
 @njit(inline="always", cache=True)
