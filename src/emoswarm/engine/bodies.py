@@ -976,10 +976,10 @@ def _move_one(
     lo: int,
     hi: int,
     near: np.ndarray,
-) -> None:
+) -> tuple:
     """Robot i moves by (vx, vy), stopping at its first contact with a body of items[lo:hi]
     (where the bodies are now) and sliding along it; with nothing in the way and ``arrive``
-    set, it lands exactly on its target."""
+    set, it lands exactly on its target. Returns where it is (also written to x[i], y[i])."""
     px = x[i]
     py = y[i]
     j = -1
@@ -989,11 +989,11 @@ def _move_one(
         t, j, k = _sweep(contact, x, y, px, py, vx, vy, items, lo, hi, near)
     if j < 0:
         if arrive:
-            x[i] = target_x[i]
-            y[i] = target_y[i]
+            qx = target_x[i]
+            qy = target_y[i]
         else:
-            x[i] = px + vx
-            y[i] = py + vy
+            qx = px + vx
+            qy = py + vy
     else:
         qx = px + t * vx
         qy = py + t * vy
@@ -1012,8 +1012,9 @@ def _move_one(
             t2 = _slide(contact, x, y, qx, qy, rx, ry, j, near, k)
             qx += t2 * rx
             qy += t2 * ry
-        x[i] = qx
-        y[i] = qy
+    x[i] = qx
+    y[i] = qy
+    return qx, qy
 
 
 @njit(cache=True, error_model="numpy", **_no_refcount())
@@ -1078,8 +1079,8 @@ def _detect_one(
     arrive2: float,
     bodies: bool,
     hk: uint64,
-    x: np.ndarray,
-    y: np.ndarray,
+    xi: float,
+    yi: float,
     behaviour: np.ndarray,
     patch: np.ndarray,
     target_x: np.ndarray,
@@ -1092,21 +1093,20 @@ def _detect_one(
     i: int,
     b: int,
 ) -> None:
-    """Searching robot i (behaviour b) on a patch with prey notices it (probability dp) and
-    grazes; a recruit at its target that noticed nothing goes back to random search.
+    """Searching robot i (behaviour b, at (xi, yi)) on a patch with prey notices it
+    (probability dp) and grazes; a recruit at its target that noticed nothing goes back to
+    random search.
 
     Patch centres lie in the field, so a robot further than r (the patch radius) outside it
-    is on none: most robots of a correlated walk are, and skip the patch grid."""
-    xi = x[i]
-    yi = y[i]
+    is on none: most robots of a correlated walk are, and list no patch. The test selects the
+    cell's list or an empty one rather than branching: which robots are out changes from
+    step to step, and a branch on it was mispredicted often."""
     best = -1
     best_d2 = r * r
-    first = 0
-    end = 0
-    if -r <= xi <= size + r and -r <= yi <= size + r:
-        c = cell_of(yi, scale, nc) * nc + cell_of(xi, scale, nc)
-        first = start[c]
-        end = start[c + 1]
+    inside = (-r <= xi) & (xi <= size + r) & (-r <= yi) & (yi <= size + r)
+    c = cell_of(yi, scale, nc) * nc + cell_of(xi, scale, nc)
+    first = start[c]
+    end = start[c + 1] if inside else first
     for q in range(first, end):
         k = items[q]
         if prey_left[k] <= 0.0:
@@ -1122,11 +1122,11 @@ def _detect_one(
         patch[i] = best
     elif b == DIRECTED_SEARCH:
         if bodies:
-            dx = target_x[i] - x[i]
-            dy = target_y[i] - y[i]
+            dx = target_x[i] - xi
+            dy = target_y[i] - yi
             there = dx * dx + dy * dy <= arrive2
         else:
-            there = x[i] == target_x[i] and y[i] == target_y[i]
+            there = xi == target_x[i] and yi == target_y[i]
         if there:
             behaviour[i] = RANDOM_SEARCH
 
@@ -1163,7 +1163,7 @@ def detect(
             continue
         _detect_one(
             p.patch_radius, p.field_size, p.patch_cells, p.patch_cells / p.field_size,
-            bp.detect_probability, arrive2, bp.radius > 0.0, hk, x, y, behaviour, patch,
+            bp.detect_probability, arrive2, bp.radius > 0.0, hk, x[i], y[i], behaviour, patch,
             target_x, target_y, prey_x, prey_y, prey_left, start, items, i, b,
         )  # fmt: skip
 
@@ -1247,14 +1247,16 @@ def search(
             target_y, head_x, head_y, body_start, body_items, mask, close_items, 0, cap, i, b,
             turn_c[i], turn_s[i],
         )  # fmt: skip
+        xi = x[i]
+        yi = y[i]
         if vx != 0.0 or vy != 0.0:
-            _move_one(
+            xi, yi = _move_one(
                 bp.contact, x, y, target_x, target_y, i, vx, vy, there, close_items, 0,
                 m if bodies else 0, near,
             )  # fmt: skip
         _detect_one(
             p.patch_radius, p.field_size, p.patch_cells, scale, bp.detect_probability, arrive2,
-            bodies, hk, x, y, behaviour, patch, target_x, target_y, prey_x, prey_y, prey_left,
+            bodies, hk, xi, yi, behaviour, patch, target_x, target_y, prey_x, prey_y, prey_left,
             patch_start, patch_items, i, b,
         )  # fmt: skip
 
