@@ -57,7 +57,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange, uint64
+from numba import njit, prange, uint32, uint64
 
 from emoswarm.config import Config, ConfigError
 from emoswarm.engine import kernel
@@ -89,6 +89,7 @@ from emoswarm.engine.rng import (
     STREAM_TURN,
     bits,
     centred,
+    double_bits,
     draw,
     mix64,
     run_key,
@@ -380,6 +381,22 @@ def _bucket(gx: int, gy: int, mask: int) -> int:
     return (gx + gy * ROW_HASH) & mask
 
 
+#: Cell coordinates are clamped to +-2**50 (a robot that far out shares its cell with every
+#: other: the grid stays right, and the integer's bits come out of the double exactly, below).
+_CELL_LIMIT = 2.0**50
+_ROUND_MAGIC = 6755399441055744.0  # 1.5 * 2**52: an integer f, |f| < 2**51, + this has f's
+# two's-complement bits in its low 32 (and above)
+
+
+@njit(inline="always", cache=True)
+def _cell_low32(v: float) -> uint32:
+    """The low 32 bits of floor(v) (clamped to +-2**50), without a double-to-int64 conversion,
+    which AVX2 cannot do four at a time: floor(v) + 1.5 * 2**52 is exact, and its low bits
+    are the integer's."""
+    f = np.floor(min(_CELL_LIMIT, max(-_CELL_LIMIT, v)))
+    return uint32(double_bits(f + _ROUND_MAGIC) & uint64(0xFFFFFFFF))
+
+
 @njit(cache=True, error_model="numpy")
 def bin_bodies(
     bp: BodyParams,
@@ -410,9 +427,17 @@ def bin_bodies(
             head[items[n + i]] = -1
     geo[0] = inv
     geo[1] = mask
+    # The buckets first, in a loop LLVM runs on four robots at a time: _bucket's hash needs
+    # only the low 32 bits of the cell's coordinates (the mask is below 2**32), so it is
+    # computed on 32 bits (the same buckets).
+    m32 = uint32(mask)
+    h32 = uint32(ROW_HASH)
     for i in range(n):
-        c = _bucket(int(np.floor(x[i] * inv)), int(np.floor(y[i] * inv)), mask)
-        items[n + i] = c
+        gx = _cell_low32(x[i] * inv)
+        gy = _cell_low32(y[i] * inv)
+        items[n + i] = (gx + gy * h32) & m32
+    for i in range(n):
+        c = items[n + i]
         items[i] = head[c]
         head[c] = i
     # Buckets 0 and 1 again after the table's end: a row's three buckets b .. b + 2 are then

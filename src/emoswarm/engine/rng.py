@@ -110,6 +110,16 @@ def _as_double(typingctx, v):
     return types.float64(types.uint64), codegen
 
 
+@intrinsic
+def double_bits(typingctx, v):
+    """The 64 bits of the double v, as a uint64 (a bit cast: no instruction)."""
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.IntType(64))
+
+    return types.uint64(types.float64), codegen
+
+
 @njit(inline="always", cache=True)
 def centred(h: uint64) -> float:
     """``2 * u - 1`` in [-1, 1) for u the draw of the 64 random bits h (``float(h >> 11) *
