@@ -412,3 +412,32 @@ def test_the_body_grid_lists_every_robot_once_in_its_bucket(n, cells, seed, spre
                 listed.append(int(j))
                 j = items[j]
             assert sorted(listed) == [i for i in range(n) if want[i] == b]
+
+
+@settings(max_examples=200, deadline=None)
+@given(v=st.one_of(st.floats(-1e6, 1e6), st.integers(-(2**40), 2**40).map(float)))
+def test_cell_low32_is_the_floor_low_bits(v):
+    """bin_bodies' cell coordinates (_cell_low32): the low 32 bits of floor(v), negative
+    cells and whole numbers included, as the int64 conversion gave them."""
+    assert int(bodies._cell_low32(v)) == int(math.floor(v)) & 0xFFFFFFFF
+
+
+def test_cell_low32_clamps_far_cells():
+    limit = int(bodies._CELL_LIMIT)
+    assert int(bodies._cell_low32(1e300)) == limit & 0xFFFFFFFF
+    assert int(bodies._cell_low32(-1e300)) == -limit & 0xFFFFFFFF
+
+
+@pytest.mark.parametrize("max_turn", [0.1, 0.5, 1.2, 2.5])
+def test_turns_are_each_robots_draw_turned(max_turn):
+    """_turns (two vectorised loops, the draw's counter as a running sum) gives robot i the
+    turn of its own draw: rng.turn of max_turn * (2 u - 1), u = draw(key, i, STREAM_TURN)."""
+    from emoswarm.engine.rng import STREAM_TURN, draw, run_key, step_key, turn
+
+    halvings = bodies._halvings(max_turn)
+    key = step_key(run_key(11, 2), np.uint64(7))
+    c, s = np.zeros(37), np.zeros(37)
+    bodies._turns(key, max_turn, halvings, c, s)
+    for i in range(37):
+        want = turn(max_turn * (2.0 * draw(key, i, STREAM_TURN) - 1.0), halvings)
+        assert (c[i], s[i]) == want

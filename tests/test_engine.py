@@ -17,7 +17,16 @@ from emoswarm import engine
 from emoswarm.config import Config, ConfigError, load_scenario
 from emoswarm.engine import run_batch
 from emoswarm.engine.kernel import GRAZING, SHUT_DOWN
-from emoswarm.engine.rng import STREAM_HEADING, bits, heading, run_key, step_key, turn
+from emoswarm.engine.rng import (
+    STREAM_HEADING,
+    bits,
+    centred,
+    draw,
+    heading,
+    run_key,
+    step_key,
+    turn,
+)
 from emoswarm.heuristics import BUILTIN, STATES, Heuristic
 
 any_heuristic = st.builds(
@@ -156,6 +165,25 @@ def test_turn_is_the_cosine_and_sine_of_its_angle(u, halvings):
     a = u * min(math.pi, math.pi / 4 * 2**halvings)
     c, s = turn(a, halvings)
     assert abs(c - math.cos(a)) < 2e-15 and abs(s - math.sin(a)) < 2e-15
+
+
+# 64-bit words whose draw is 0, just below 1/2, 1/2, just above, and the largest below 1
+_EDGE_BITS = [0, (1 << 11) - 1, ((1 << 52) - 1) << 11, 1 << 63, ((1 << 52) + 1) << 11, 2**64 - 1]
+
+
+@given(h=st.one_of(st.integers(0, 2**64 - 1), st.sampled_from(_EDGE_BITS)))
+def test_centred_is_two_draws_minus_one_bit_for_bit(h):
+    """rng.centred(h) (the body model's turns) is 2 u - 1 for u the draw of the bits h, the
+    same double: at the ends of [0, 1), around 1/2 (bit 52 of h >> 11) and anywhere."""
+    u = (h >> 11) * 2.0**-53
+    assert centred(np.uint64(h)) == 2.0 * u - 1.0
+
+
+def test_centred_agrees_with_draw():
+    key = step_key(run_key(3, 4), np.uint64(5))
+    for robot in range(200):
+        h = bits(key, robot, 16)
+        assert centred(h) == 2.0 * draw(key, robot, 16) - 1.0
 
 
 def _tallies(res):
