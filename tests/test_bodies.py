@@ -435,7 +435,7 @@ def test_turns_are_each_robots_draw_turned(max_turn):
     from emoswarm.engine.rng import STREAM_TURN, draw, run_key, step_key, turn
 
     halvings = bodies._halvings(max_turn)
-    key = step_key(run_key(11, 2), np.uint64(7))
+    key = np.uint64(step_key(np.uint64(run_key(11, 2)), np.uint64(7)))
     c, s = np.zeros(37), np.zeros(37)
     bodies._turns(key, max_turn, halvings, c, s)
     for i in range(37):

@@ -180,9 +180,9 @@ def test_centred_is_two_draws_minus_one_bit_for_bit(h):
 
 
 def test_centred_agrees_with_draw():
-    key = step_key(run_key(3, 4), np.uint64(5))
+    key = np.uint64(step_key(np.uint64(run_key(3, 4)), np.uint64(5)))
     for robot in range(200):
-        h = bits(key, robot, 16)
+        h = np.uint64(bits(key, robot, 16))
         assert centred(h) == 2.0 * draw(key, robot, 16) - 1.0
 
 

@@ -372,17 +372,20 @@ def initial_heading(heading: np.ndarray, key: uint64) -> None:
 
 
 @njit(inline="always", cache=True)
-def _bucket(gx: int, gy: int, mask: int) -> int:
-    """The hash table's bucket of grid cell (gx, gy): cells of any sign, no bounding box.
+def _bucket(gx: uint32, gy: uint32, mask: int) -> int:
+    """The hash table's bucket of grid cell (gx, gy), (gx + gy * ROW_HASH) & mask: cells of any
+    sign, no bounding box. The table has fewer than 2**32 buckets, so only the low 32 bits of
+    the coordinates count: gx and gy are those (_cell_low32), and the hash is taken on them.
 
     Only the row is hashed: the cells gx, gx + 1, gx + 2 of one row are consecutive buckets
     (modulo the table), so that a query's three cells of a row are in one or two cache lines.
     """
-    return (gx + gy * ROW_HASH) & mask
+    return (gx + gy * uint32(ROW_HASH)) & uint32(mask)
 
 
-#: Cell coordinates are clamped to +-2**50 (a robot that far out shares its cell with every
-#: other: the grid stays right, and the integer's bits come out of the double exactly, below).
+#: Cell coordinates are clamped to +-2**50 (robots further out share the cells at the clamp:
+#: two bodies in reach are still in the same or neighbouring cells, and the integer's bits come
+#: out of the double exactly, below).
 _CELL_LIMIT = 2.0**50
 _ROUND_MAGIC = 6755399441055744.0  # 1.5 * 2**52: an integer f, |f| < 2**51, + this has f's
 # two's-complement bits in its low 32 (and above)
@@ -427,15 +430,10 @@ def bin_bodies(
             head[items[n + i]] = -1
     geo[0] = inv
     geo[1] = mask
-    # The buckets first, in a loop LLVM runs on four robots at a time: _bucket's hash needs
-    # only the low 32 bits of the cell's coordinates (the mask is below 2**32), so it is
-    # computed on 32 bits (the same buckets).
-    m32 = uint32(mask)
-    h32 = uint32(ROW_HASH)
+    # The buckets first, in a loop LLVM runs on four robots at a time (_cell_low32, _bucket:
+    # no double-to-int64 conversion, no 64-bit product).
     for i in range(n):
-        gx = _cell_low32(x[i] * inv)
-        gy = _cell_low32(y[i] * inv)
-        items[n + i] = (gx + gy * h32) & m32
+        items[n + i] = _bucket(_cell_low32(x[i] * inv), _cell_low32(y[i] * inv), mask)
     for i in range(n):
         c = items[n + i]
         items[i] = head[c]
