@@ -91,6 +91,7 @@ from emoswarm.engine.rng import (
     centred,
     double_bits,
     draw,
+    heading53,
     mix64,
     run_key,
     step_key,
@@ -722,6 +723,22 @@ def _turns(hk: uint64, max_turn: float, halvings: int, c: np.ndarray, s: np.ndar
 
 
 @njit(inline="always", cache=True)
+def _headings(hk: uint64, c: np.ndarray, s: np.ndarray) -> None:
+    """Every robot's random heading of this step with any heading allowed (max_turn >= pi):
+    the point kernel's (rng.heading of robot i's STREAM_HEADING bits), as a unit vector into
+    c, s, in a loop that LLVM runs on four robots at a time (as the kernel's move does).
+
+    In the robot-by-robot pass each heading was a chain of dependent multiplications (the
+    hash, then the polynomial) that the next robot's could not overlap: most of a step.
+    rng.heading53 is rng.heading without a 64-bit integer-to-double conversion, the same
+    doubles."""
+    counter = uint64(STREAM_HEADING)
+    for i in range(c.shape[0]):
+        c[i], s[i] = heading53(mix64(hk ^ counter))
+        counter += _C_ROBOT
+
+
+@njit(inline="always", cache=True)
 def _steer_one(
     bp: BodyParams,
     l: float,
@@ -775,8 +792,10 @@ def _steer_one(
         if avoid:
             side = _avoid_side(sense, sx, sy, hx, hy, i, close_items, lo, hi)
         if side == 0.0 and bp.turn_free:
-            # The point kernel's own heading (rng.heading), so that points walk its walk.
-            ux, uy = unit_heading(bits(hk, i, STREAM_HEADING))
+            # The point kernel's own heading (rng.heading, from _headings), so that points
+            # walk its walk.
+            ux = tc
+            uy = ts
         else:
             c = bp.avoid_cos if side != 0.0 else tc
             s = side * bp.avoid_sin if side != 0.0 else ts
@@ -863,7 +882,9 @@ def steer(
     cap = close_items.shape[0] - (9 * n + 10)  # the rest: one robot's list where they are full
     at = 0
     mask = int(geo[1])
-    if not bp.turn_free:
+    if bp.turn_free:
+        _headings(hk, move_x, move_y)
+    else:
         _turns(hk, bp.max_turn, bp.turn_halvings, move_x, move_y)
     for i in range(n):
         b = behaviour[i]
@@ -1249,7 +1270,9 @@ def search(
         for i in range(n):
             start_x[i] = x[i]
             start_y[i] = y[i]
-    if not bp.turn_free:
+    if bp.turn_free:
+        _headings(hk, turn_c, turn_s)
+    else:
         _turns(hk, bp.max_turn, bp.turn_halvings, turn_c, turn_s)
     for i in range(n):
         b = behaviour[i]

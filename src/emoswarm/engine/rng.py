@@ -158,7 +158,29 @@ def turn(a: float, halvings: int) -> tuple[float, float]:
 @njit(inline="always", cache=True)
 def heading(h: uint64) -> tuple[float, float]:
     """(cos, sin) of a heading uniform on the circle, from the 64 random bits ``h``."""
-    c, s = sincos_octant(float(h >> _S11) * _TO_OCTANT)
+    return _on_circle(sincos_octant(float(h >> _S11) * _TO_OCTANT), h)
+
+
+@njit(inline="always", cache=True)
+def heading53(h: uint64) -> tuple[float, float]:
+    """:func:`heading`, the same doubles, in a loop LLVM can run four at a time: the draw's
+    integer (below 2**53) becomes a double from its bits (:func:`float53`), not by a 64-bit
+    integer-to-double conversion, which AVX2 lacks."""
+    return _on_circle(sincos_octant(float53(h >> _S11) * _TO_OCTANT), h)
+
+
+@njit(inline="always", cache=True)
+def float53(v: uint64) -> float:
+    """``float(v)`` for v < 2**53, exactly: the low 52 bits m of v under the exponent of 2**52
+    are the double 2**52 + m, which is v where bit 52 of v is set and v + 2**52 where not."""
+    f = _as_double((v & _M52) | _EXP52)
+    return f if (v >> _S52) != uint64(0) else f - 4503599627370496.0
+
+
+@njit(inline="always", cache=True)
+def _on_circle(cs: tuple[float, float], h: uint64) -> tuple[float, float]:
+    """The octant's (cos, sin) put in one of the eight octants by the low three bits of h."""
+    c, s = cs
     swap = (h & _ONE) != 0
     u = s if swap else c
     v = c if swap else s
