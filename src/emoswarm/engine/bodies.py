@@ -87,7 +87,6 @@ from emoswarm.engine.rng import (
     STREAM_SCATTER_A,
     STREAM_SCATTER_R,
     STREAM_TURN,
-    bits,
     centred,
     double_bits,
     draw,
@@ -98,7 +97,6 @@ from emoswarm.engine.rng import (
     turn,
     uniform,
 )
-from emoswarm.engine.rng import heading as unit_heading
 
 #: Bodies never overlap by more than this share of a diameter (rounding; tests check it).
 OVERLAP_TOLERANCE = 1e-6
@@ -611,16 +609,17 @@ def _avoid_side(
     best_d2 = reach * reach
     best = -1
     side = 0.0
+    # No branch on the bodies (selects): in a crowd which one is nearest ahead is random
+    # from body to body, and branches on it were mispredicted.
     for q in range(lo, hi):
         j = items[q]
         ex = x[uint64(j)] - x[i]
         ey = y[uint64(j)] - y[i]
         d2 = ex * ex + ey * ey
-        ahead = ex * hx + ey * hy > 0.0
-        if ahead and (d2 < best_d2 or (d2 == best_d2 and j < best)):
-            best_d2 = d2
-            best = j
-            side = hx * ey - hy * ex  # > 0: the body is on the left
+        better = (ex * hx + ey * hy > 0.0) & ((d2 < best_d2) | ((d2 == best_d2) & (j < best)))
+        best_d2 = d2 if better else best_d2
+        best = j if better else best
+        side = hx * ey - hy * ex if better else side  # > 0: the body is on the left
     if best < 0:
         return 0.0
     return -1.0 if side > 0.0 else 1.0
