@@ -22,7 +22,9 @@ from emoswarm.engine.rng import (
     bits,
     centred,
     draw,
+    float53,
     heading,
+    heading53,
     run_key,
     step_key,
     turn,
@@ -184,6 +186,16 @@ def test_centred_agrees_with_draw():
     for robot in range(200):
         h = np.uint64(bits(key, robot, 16))
         assert centred(h) == 2.0 * draw(key, robot, 16) - 1.0
+
+
+@given(h=st.one_of(st.integers(0, 2**64 - 1), st.sampled_from(_EDGE_BITS)))
+def test_heading53_is_heading_bit_for_bit(h):
+    """rng.heading53 (the body model's headings with any heading allowed) gives rng.heading's
+    doubles, and float53 is float() on every integer below 2**53, around bit 52 included."""
+    w = np.uint64(h)
+    assert heading53(w) == heading(w)
+    v = h >> 11
+    assert float53(np.uint64(v)) == float(v)
 
 
 def _tallies(res):
