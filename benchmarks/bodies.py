@@ -94,18 +94,27 @@ def swarm_config(n: int, steps: int):
     return base.replace({"release.points": pts.tolist(), **keys})
 
 
-def bench_swarm(sizes: list[int], steps: int) -> list[dict]:
+def bench_swarm(sizes: list[int], steps: int, min_seconds: float = 6.0) -> list[dict]:
+    """One run of each swarm, timed again until the timings add up to min_seconds (at least
+    three times, unless the first timing alone is longer): the median. A run of 1e3 bodies takes
+    a fifth of a second, and one timing of it moved by half from host to host."""
     run_batch(swarm_config(1000, 5), BUILTIN["hl"], 1, threads=1)
     rows = []
     for n in sizes:
         config = swarm_config(n, steps)
-        t0 = time.perf_counter()
-        res = run_batch(config, BUILTIN["hl"], 1, seed=SEED, threads=1)
-        wall = time.perf_counter() - t0
+        walls: list[float] = []
+        while True:
+            t0 = time.perf_counter()
+            res = run_batch(config, BUILTIN["hl"], 1, seed=SEED, threads=1)
+            walls.append(time.perf_counter() - t0)
+            if walls[0] >= min_seconds or (sum(walls) >= min_seconds and len(walls) >= 3):
+                break
+        wall = float(np.median(walls))
         rows.append(
             {
                 "n": n,
                 "wall_s": wall,
+                "timings": len(walls),
                 "ns": wall / (n * steps) * 1e9,
                 "removed_pct": float(100 * res.prey_removed[0] / res.prey_total),
             }
@@ -187,15 +196,16 @@ def report_lines(b: dict) -> list[str]:
         f"({chip_ns / kern_ns:.0f}x the kernel's {kern_ns:.0f} in the same processes) |",
         "",
         "One swarm of N bodies at the paper's densities (scale.py's field; groups of 30 on a grid "
-        "of release points), hl, one run on one thread:",
+        "of release points), hl, one run on one thread, timed again until the timings add up "
+        "to 6 s (at least 3 timings, unless the first is over 6 s): the median.",
         "",
-        "| N | wall s | ns per robot-step | / N=1e3 | removed % |",
-        "|---|---|---|---|---|",
+        "| N | wall s (median) | timings | ns per robot-step | / N=1e3 | removed % |",
+        "|---|---|---|---|---|---|",
     ]
     for r in b["swarm"]:
         lines.append(
-            f"| {r['n']:,} | {r['wall_s']:.1f} | {r['ns']:.1f} | {r['ns'] / first:.2f} | "
-            f"{r['removed_pct']:.1f} |"
+            f"| {r['n']:,} | {r['wall_s']:.2f} | {r.get('timings', 1)} | {r['ns']:.1f} | "
+            f"{r['ns'] / first:.2f} | {r['removed_pct']:.1f} |"
         )
     lines += [
         "",

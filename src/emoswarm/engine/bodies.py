@@ -48,7 +48,8 @@ chipmunk run them one after another. The stages are compiled without Numba's ref
 counting (they allocate nothing): a per-robot helper inlined into a loop with it took and
 dropped a reference to each array it was handed, per robot. With any
 heading allowed (max_turn >= pi) a random-search step is the kernel's: the unit vector
-``rng.heading`` of the same draw, times l (its angle is kept as the robot's heading).
+``rng.heading`` of the same draw (``rng.heading53``, the same doubles, for every robot in a
+loop of its own: :func:`_headings`), times l (its angle is kept as the robot's heading).
 """
 
 from __future__ import annotations
