@@ -729,7 +729,7 @@ def _headings(hk: uint64, c: np.ndarray, s: np.ndarray) -> None:
     c, s, in a loop that LLVM runs on four robots at a time (as the kernel's move does).
 
     In the robot-by-robot pass each heading was a chain of dependent multiplications (the
-    hash, then the polynomial) that the next robot's could not overlap: most of a step.
+    hash, then the polynomial) that the next robot's could not overlap: most of the pass.
     rng.heading53 is rng.heading without a 64-bit integer-to-double conversion, the same
     doubles."""
     counter = uint64(STREAM_HEADING)

@@ -126,14 +126,10 @@ def centred(h: uint64) -> float:
     2**-53``, as :func:`draw`): the same double, bit for bit, without converting a 64-bit
     integer to a double, which AVX2 cannot do four at a time (LLVM then converts lane by lane).
 
-    With v = h >> 11 < 2**53, 2 u - 1 = (v - 2**52) * 2**-52. The low 52 bits m of v, put under
-    the exponent of 2**52, are the double 2**52 + m; subtracting 2**52 (bit 52 of v set) or
-    2**53 (not set) leaves v - 2**52 exactly.
+    With v = h >> 11 < 2**53, 2 u - 1 = (v - 2**52) * 2**-52, and :func:`float53` gives v as a
+    double from its bits (v - 2**52 is then exact too).
     """
-    v = h >> _S11
-    f = _as_double((v & _M52) | _EXP52)
-    f -= 4503599627370496.0 if (v >> _S52) != uint64(0) else 9007199254740992.0
-    return f * 2.220446049250313e-16
+    return (float53(h >> _S11) - 4503599627370496.0) * 2.220446049250313e-16
 
 
 @njit(inline="always", cache=True)
